@@ -1,0 +1,18 @@
+"""coexist: human-robot coexistence and contact handling with redundant robots.
+
+An implementation of Magrini & De Luca, "Human-robot coexistence and contact handling with
+redundant robots" (IROS 2017), with a MuJoCo simulation of the paper's experiment.
+"""
+
+import os as _os
+
+# MuJoCo picks its OpenGL platform when it is first imported: with no display, use EGL
+# (offscreen, works on CPU-only machines through Mesa). An explicit MUJOCO_GL is respected.
+if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+    _os.environ["MUJOCO_GL"] = "egl"
+    _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+from coexist.errors import CoexistError  # noqa: E402
+
+__version__ = "0.1.0"
+__all__ = ["CoexistError", "__version__"]

@@ -1,0 +1,5 @@
+import sys
+
+from coexist.cli import main
+
+sys.exit(main())

@@ -1,0 +1,115 @@
+"""The ``coexist`` command: a thin layer over the library."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from coexist.errors import CoexistError
+
+
+def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
+    out = {}
+    for p in pairs:
+        if "=" not in p:
+            raise CoexistError(f"--key takes SIGNAL=NAME (e.g. q=joint_pos), got {p!r}")
+        k, v = p.split("=", 1)
+        out[k] = v
+    return out
+
+
+def _write_json(path: str | None, payload: dict[str, object]) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(payload, indent=2))
+
+
+def cmd_check_model(args: argparse.Namespace) -> int:
+    from coexist.logs import load_joint_log
+    from coexist.robot import load_robot
+    from coexist.robot.check import check_model
+
+    robot = load_robot(args.robot, friction=None if args.no_friction else "default")
+    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    res = check_model(robot, log, with_friction=not args.no_friction)
+    print(
+        f"{log.source}: {log.n_samples} samples, robot {robot.name}, friction "
+        f"{'on' if res.friction else 'off'}, accelerations "
+        f"{'derived from velocities' if res.ddq_derived else 'from the log'}"
+    )
+    print(f"{'joint':>14s} {'RMS err [Nm]':>13s} {'RMS meas [Nm]':>14s} {'mean err [Nm]':>14s}")
+    for j, name in enumerate(robot.joint_names):
+        print(
+            f"{name:>14s} {res.rms_nm[j]:13.3f} {res.rms_measured_nm[j]:14.3f} "
+            f"{res.mean_error_nm[j]:14.3f}"
+        )
+    _write_json(args.json, {"robot": robot.name, "log": log.source, **res.as_dict()})
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from coexist import bench
+
+    figures, machine = bench.run(args.names)
+    if not figures:
+        print(f"no benchmark matches {args.names}", file=sys.stderr)
+        return 2
+    print(bench.format_table(figures, machine))
+    if args.json:
+        bench.write_json(args.json, figures, machine)
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from coexist.sim.demo import run_demo
+
+    out = run_demo(Path(args.out), robot=args.robot, duration_s=args.duration)
+    print(f"wrote {', '.join(str(p) for p in out)}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="coexist", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("check-model", help="inverse dynamics of a recorded motion vs its torques")
+    c.add_argument("log", help=".npz or .csv joint log")
+    c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    c.add_argument("--json", help="write the per-joint RMS (key rms_nm) to this file")
+    c.add_argument(
+        "--key",
+        action="append",
+        default=[],
+        metavar="SIGNAL=NAME",
+        help="map a signal (t, q, dq, ddq, tau) to the log's key; repeatable",
+    )
+    c.add_argument("--no-friction", action="store_true", help="leave the friction model out")
+    c.set_defaults(fn=cmd_check_model)
+
+    b = sub.add_parser("bench", help="timings (min/median/max) with the machine recorded")
+    b.add_argument("names", nargs="*", help="only figures/groups starting with these")
+    b.add_argument("--json", help="write the figures to this file")
+    b.set_defaults(fn=cmd_bench)
+
+    d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")
+    d.add_argument("--out", default="out/demo", help="output folder")
+    d.add_argument("--robot", default="lwr4p")
+    d.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
+    d.set_defaults(fn=cmd_demo)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.fn(args))
+    except CoexistError as exc:
+        print(f"coexist {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

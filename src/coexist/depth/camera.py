@@ -1,0 +1,158 @@
+"""Pinhole depth camera: intrinsics, pose in the world, projection (SPEC eqs. 8-9).
+
+Camera frame convention (OpenCV): x right, y down, z forward along the optical axis; a depth
+value is the z coordinate of the point in the camera frame [m]. ``pose`` is the camera-to-world
+transform ``T_world_camera`` (4, 4).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from coexist.errors import InputError
+
+
+@dataclass(frozen=True)
+class Intrinsics:
+    """Pinhole intrinsics.
+
+    Attributes:
+        width, height: image size [px].
+        fx, fy: focal lengths [px].
+        cx, cy: principal point [px] (pixel centres at integer coordinates).
+        near, far: valid depth range of the sensor [m].
+    """
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    near: float = 0.5
+    far: float = 4.5
+
+    def __post_init__(self) -> None:
+        if self.width <= 0 or self.height <= 0:
+            raise InputError(f"image size must be positive, got {self.width}x{self.height}")
+        if not (self.fx > 0 and self.fy > 0):
+            raise InputError(f"focal lengths must be positive, got fx={self.fx}, fy={self.fy}")
+        if not 0 < self.near < self.far:
+            raise InputError(f"need 0 < near < far, got near={self.near}, far={self.far}")
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Image shape (height, width) as NumPy arrays have it."""
+        return (self.height, self.width)
+
+    @property
+    def matrix(self) -> np.ndarray:
+        """(3, 3) camera matrix K."""
+        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    def scaled(self, width: int, height: int) -> Intrinsics:
+        """The same field of view at another resolution."""
+        sx, sy = width / self.width, height / self.height
+        return Intrinsics(
+            width,
+            height,
+            self.fx * sx,
+            self.fy * sy,
+            (self.cx + 0.5) * sx - 0.5,
+            (self.cy + 0.5) * sy - 0.5,
+            self.near,
+            self.far,
+        )
+
+
+#: Kinect V2 depth camera: 512 x 424, about 70.6 x 60 degrees, 0.5-4.5 m.
+KINECT_V2 = Intrinsics(512, 424, 365.456, 365.456, 254.878, 205.395, 0.5, 4.5)
+
+
+def check_rigid(T: np.ndarray, name: str = "pose", tol: float = 1e-6) -> np.ndarray:
+    """``T`` as a (4, 4) float array, or :class:`InputError` unless it is a rigid transform."""
+    T = np.asarray(T, dtype=float)
+    if T.shape != (4, 4) or not np.isfinite(T).all():
+        raise InputError(f"{name} must be a finite (4, 4) transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if (
+        np.abs(R.T @ R - np.eye(3)).max() > tol
+        or abs(np.linalg.det(R) - 1.0) > tol
+        or np.abs(T[3] - [0, 0, 0, 1]).max() > tol
+    ):
+        raise InputError(
+            f"{name} is not a rigid transform (rotation not orthonormal with det +1, or last row "
+            f"not [0 0 0 1]): {T.tolist()}"
+        )
+    return T
+
+
+def look_at(
+    eye: np.ndarray | Sequence[float],
+    target: np.ndarray | Sequence[float],
+    up: tuple[float, float, float] = (0, 0, 1),
+) -> np.ndarray:
+    """(4, 4) camera-to-world pose of a camera at ``eye`` [m] looking at ``target`` [m]."""
+    eye = np.asarray(eye, dtype=float)
+    z = np.asarray(target, dtype=float) - eye
+    z /= np.linalg.norm(z)
+    x = np.cross(z, np.asarray(up, dtype=float))
+    if np.linalg.norm(x) < 1e-9:
+        raise InputError("look_at: the viewing direction is parallel to 'up'; choose another up")
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([x, y, z])
+    T[:3, 3] = eye
+    return T
+
+
+@dataclass(frozen=True)
+class Camera:
+    """A depth camera: intrinsics and its pose in the world.
+
+    Attributes:
+        intrinsics: the pinhole model.
+        pose: camera-to-world transform (4, 4), OpenCV axes.
+        name: identifier (used for the simulator's camera and in logs).
+    """
+
+    intrinsics: Intrinsics
+    pose: np.ndarray = field(default_factory=lambda: np.eye(4))
+    name: str = "kinect"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "pose", check_rigid(self.pose, f"camera {self.name!r} pose"))
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        """(4, 4) inverse of :attr:`pose`."""
+        R, t = self.pose[:3, :3], self.pose[:3, 3]
+        T = np.eye(4)
+        T[:3, :3] = R.T
+        T[:3, 3] = -R.T @ t
+        return T
+
+    def project(self, points_world: np.ndarray) -> np.ndarray:
+        """(N, 3) pixel coordinates ``(u, v, depth)`` of world points (N, 3) [m] (eq. 8)."""
+        p = np.asarray(points_world, dtype=float).reshape(-1, 3)
+        Tcw = self.world_to_camera
+        pc = p @ Tcw[:3, :3].T + Tcw[:3, 3]
+        k = self.intrinsics
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = k.fx * pc[:, 0] / z + k.cx
+            v = k.fy * pc[:, 1] / z + k.cy
+        return np.column_stack([u, v, z])
+
+    def back_project(self, u: np.ndarray, v: np.ndarray, depth: np.ndarray) -> np.ndarray:
+        """(N, 3) world points of pixels ``(u, v)`` [px] at ``depth`` [m] (eq. 9)."""
+        k = self.intrinsics
+        d = np.asarray(depth, dtype=float).reshape(-1)
+        x = (np.asarray(u, dtype=float).reshape(-1) - k.cx) * d / k.fx
+        y = (np.asarray(v, dtype=float).reshape(-1) - k.cy) * d / k.fy
+        pc = np.column_stack([x, y, d])
+        return pc @ self.pose[:3, :3].T + self.pose[:3, 3]

@@ -1,0 +1,35 @@
+"""The demo run renders the Kinect's view offscreen (EGL) and writes its picture."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coexist.cli import main
+
+
+def test_demo_writes_picture_and_signals(tmp_path):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--duration", "0.5"]) == 0
+    png, npz = out / "demo.png", out / "demo.npz"
+    assert png.stat().st_size > 10_000
+    data = np.load(npz)
+    assert data["q"].shape == (100, 7) and np.isfinite(data["tau"]).all()
+
+
+def test_kinect_depth_sees_the_robot():
+    from coexist.robot import load_description
+    from coexist.sim.render import Renderer
+    from coexist.sim.world import World
+
+    with World(load_description("lwr4p")) as w:
+        cam = w.cameras[0]
+        k = cam.intrinsics
+        with Renderer(w.model, k.width, k.height) as r:
+            depth = r.depth(w.data, cam.name)
+        assert depth.shape == (424, 512) and depth.dtype == np.float32
+        # the base of the robot projects to a pixel whose depth is the distance along the axis
+        base_px = cam.project(np.array([[0.0, 0.0, 0.3]]))[0]
+        u, v = int(round(base_px[0])), int(round(base_px[1]))
+        assert 0 <= u < 512 and 0 <= v < 424
+        # the link surface is in front of the axis point by at most the link radius (~7 cm)
+        assert base_px[2] - 0.1 < depth[v, u] < base_px[2]

@@ -1,0 +1,160 @@
+"""Log loading, check-model and bench through the CLI, on real logs where available."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from coexist.cli import main
+from coexist.errors import LogError
+from coexist.logs import load_joint_log
+from conftest import real_path
+
+LWR_BAR = [1.6, 4.6, 1.7, 2.9, 1.2, 0.9, 0.35]
+PANDA_BAR = [1.0, 1.6, 1.0, 1.0, 0.25, 0.25, 0.12]
+
+
+@pytest.mark.parametrize("name", ["m1", "m3"])
+def test_check_model_lwr4p_on_real_logs(tmp_path, name):
+    log = real_path("lwr4plus_free_motion", f"{name}.npz")
+    out = tmp_path / "r.json"
+    assert main(["check-model", str(log), "--robot", "lwr4p", "--json", str(out)]) == 0
+    rms = json.loads(out.read_text())["rms_nm"]
+    assert len(rms) == 7
+    assert np.all(np.array(rms) <= LWR_BAR), rms
+
+
+def test_check_model_panda_on_real_log(tmp_path):
+    log = real_path("panda_free_motion", "panda_excitation.npz")
+    out = tmp_path / "r.json"
+    assert main(["check-model", str(log), "--robot", "panda", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert res["friction"] is True and res["ddq_derived"] is True
+    assert np.all(np.array(res["rms_nm"]) <= PANDA_BAR), res["rms_nm"]
+    # the friction model matters: without it the wrist joints are clearly worse
+    out2 = tmp_path / "nf.json"
+    main(["check-model", str(log), "--robot", "panda", "--no-friction", "--json", str(out2)])
+    nf = json.loads(out2.read_text())["rms_nm"]
+    assert nf[6] > 2 * res["rms_nm"][6]
+
+
+def _sim_log(tmp_path, robot_name="lwr4p", n=400):
+    """A log made from the model itself: exact torques, so check-model must give ~0."""
+    from coexist.robot import load_robot
+
+    robot = load_robot(robot_name)
+    t = np.arange(n) * 0.005
+    w = np.linspace(0.5, 1.2, robot.n)
+    q = 0.3 * np.sin(np.outer(t, w))
+    dq = 0.3 * w * np.cos(np.outer(t, w))
+    ddq = -0.3 * w**2 * np.sin(np.outer(t, w))
+    tau = np.array([robot.inverse_dynamics(a, b, c) for a, b, c in zip(q, dq, ddq, strict=True)])
+    return t, q, dq, ddq, tau
+
+
+def test_csv_log_with_mapped_keys_and_derived_accelerations(tmp_path):
+    t, q, dq, ddq, tau = _sim_log(tmp_path)
+    cols = ["time"] + [f"pos_{j}" for j in range(7)] + [f"vel_{j}" for j in range(7)]
+    cols += [f"tau_{j}" for j in range(7)]
+    path = tmp_path / "log.csv"
+    np.savetxt(
+        path, np.column_stack([t, q, dq, tau]), delimiter=",", header=",".join(cols), comments=""
+    )
+    log = load_joint_log(path, keys={"q": "pos", "dq": "vel"})
+    assert log.ddq_derived
+    np.testing.assert_allclose(log.q, q)
+    inner = slice(30, -30)  # Savitzky-Golay is exact for polynomials, near-exact for sines
+    np.testing.assert_allclose(log.ddq[inner], ddq[inner], atol=2e-3)
+    out = tmp_path / "r.json"
+    assert (
+        main(
+            [
+                "check-model",
+                str(path),
+                "--robot",
+                "lwr4p",
+                "--key",
+                "q=pos",
+                "--key",
+                "dq=vel",
+                "--json",
+                str(out),
+            ]
+        )
+        == 0
+    )
+    assert max(json.loads(out.read_text())["rms_nm"]) < 0.05
+
+
+def test_npz_log_exact_model_gives_zero_error(tmp_path):
+    t, q, dq, ddq, tau = _sim_log(tmp_path)
+    path = tmp_path / "log.npz"
+    np.savez(path, t=t, q=q, dq=dq, ddq=ddq, tau=tau)
+    out = tmp_path / "r.json"
+    assert main(["check-model", str(path), "--robot", "lwr4p", "--json", str(out)]) == 0
+    assert max(json.loads(out.read_text())["rms_nm"]) < 1e-9
+
+
+def test_bad_logs_raise_clear_errors(tmp_path, capsys):
+    with pytest.raises(LogError, match="does not exist"):
+        load_joint_log(tmp_path / "nope.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(LogError, match="cannot read as .npz"):
+        load_joint_log(bad)
+    np.savez(tmp_path / "nokey.npz", t=np.arange(5.0), q=np.zeros((5, 7)))
+    with pytest.raises(LogError, match=r"no dq, tau signal; the log has keys \['q', 't'\]"):
+        load_joint_log(tmp_path / "nokey.npz")
+    np.savez(
+        tmp_path / "shape.npz",
+        t=np.arange(5.0),
+        q=np.zeros((4, 7)),
+        dq=np.zeros((5, 7)),
+        tau=np.zeros((5, 7)),
+    )
+    with pytest.raises(LogError, match=r"q has shape \(4, 7\)"):
+        load_joint_log(tmp_path / "shape.npz")
+    nan = np.zeros((5, 7))
+    nan[2, 3] = np.nan
+    np.savez(
+        tmp_path / "nan.npz", t=np.arange(5.0), q=nan, dq=np.zeros((5, 7)), tau=np.zeros((5, 7))
+    )
+    with pytest.raises(LogError, match="non-finite"):
+        load_joint_log(tmp_path / "nan.npz")
+    (tmp_path / "x.txt").write_text("1,2")
+    with pytest.raises(LogError, match="unknown log format"):
+        load_joint_log(tmp_path / "x.txt")
+    # the CLI turns them into a message and exit code 2, no traceback
+    assert main(["check-model", str(tmp_path / "nokey.npz"), "--robot", "lwr4p"]) == 2
+    assert "error: " in capsys.readouterr().err
+    # wrong joint count for the robot
+    np.savez(
+        tmp_path / "six.npz",
+        t=np.arange(50.0) * 0.01,
+        q=np.zeros((50, 6)),
+        dq=np.zeros((50, 6)),
+        tau=np.zeros((50, 6)),
+    )
+    with pytest.raises(LogError, match="6 joints, the robot has 7"):
+        load_joint_log(tmp_path / "six.npz", n_joints=7)
+
+
+def test_bench_writes_figures_with_machine(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bench", "model", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    fig = res["model.dynamics_us"]
+    assert fig["min"] <= fig["median"] <= fig["max"] and fig["unit"] == "us"
+    assert fig["machine"] == res["machine"]["cpu"] and res["machine"]["cores"] >= 1
+    assert "speedup_vs_reference" in fig
+    assert "model.dynamics_us" in capsys.readouterr().out
+
+
+def test_module_entry_point_runs():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "coexist", "--help"], capture_output=True, text=True)
+    assert r.returncode == 0 and "check-model" in r.stdout
