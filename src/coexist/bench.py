@@ -106,6 +106,7 @@ def machine_info() -> dict[str, object]:
 
 def _load_all() -> None:
     # importing a stage's bench module registers its benchmarks
+    import coexist.observer.bench  # noqa: F401
     import coexist.robot.bench  # noqa: F401
 
 
@@ -135,7 +136,8 @@ def format_table(figures: Sequence[Figure], machine: dict[str, object]) -> str:
     for f in figures:
         ref = ""
         if f.reference and f.reference in by_name:
-            ref = f"{by_name[f.reference].median / f.median:6.2f}x faster than {f.reference}"
+            ratio = by_name[f.reference].median / f.median
+            ref = f"ref/this = {ratio:.2f} ({f.reference})"
         tgt = f"<= {f.target:g}" if f.target is not None else ""
         rows.append(
             f"{f.name:34s} {f.min:10.3f} {f.median:10.3f} {f.max:10.3f}  {f.unit:4s}  "
@@ -160,6 +162,7 @@ def to_json(figures: Sequence[Figure], machine: dict[str, object]) -> dict[str, 
             entry["target"] = f.target
         if f.reference and f.reference in by_name:
             entry["reference"] = f.reference
+            # > 1: this figure is faster than its reference
             entry["speedup_vs_reference"] = by_name[f.reference].median / f.median
         if f.note:
             entry["note"] = f.note

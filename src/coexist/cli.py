@@ -50,6 +50,68 @@ def cmd_check_model(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_calibrate(args: argparse.Namespace) -> int:
+    from coexist.logs import load_joint_log
+    from coexist.observer import calibrate
+    from coexist.robot import load_robot
+
+    robot = load_robot(args.robot)
+    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    if args.samples:
+        a, _, b = args.samples.partition(":")
+        log = log.slice(int(a or 0), int(b or log.n_samples))
+    th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
+    print(
+        f"{log.source}: {log.n_samples} contact-free samples, K_I = {args.gain} 1/s, "
+        f"r_low = {args.margin} x max|r - mean| + {args.floor} Nm"
+    )
+    print(
+        f"{'joint':>14s} {'r_low [Nm]':>11s} {'max|r| [Nm]':>12s} {'std r [Nm]':>11s} "
+        f"{'offset [Nm]':>12s}"
+    )
+    for j, name in enumerate(robot.joint_names):
+        print(
+            f"{name:>14s} {th.r_low[j]:11.3f} {th.residual_max[j]:12.3f} "
+            f"{th.residual_std[j]:11.3f} {th.torque_offset[j]:12.3f}"
+        )
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        th.save(args.json)
+    return 0
+
+
+def cmd_detect(args: argparse.Namespace) -> int:
+    from coexist.logs import load_joint_log
+    from coexist.observer import CollisionDetector, MomentumObserver, Thresholds, detect_events
+    from coexist.robot import load_robot
+
+    robot = load_robot(args.robot)
+    th = Thresholds.load(args.thresholds, n_joints=robot.n)
+    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    if args.samples:
+        a, _, b = args.samples.partition(":")
+        log = log.slice(int(a or 0), int(b or log.n_samples))
+    obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
+    r = obs.run(log.t, log.q, log.dq, log.tau)
+    t = log.t - log.t[0]
+    events = detect_events(t, r, CollisionDetector(th.r_low))
+    print(f"{log.source}: {len(events)} contact event(s) in {t[-1]:.2f} s")
+    for e in events:
+        print(f"  {e.start:9.3f} s .. {e.end:9.3f} s")
+    _write_json(
+        args.json,
+        {
+            "log": log.source,
+            "robot": robot.name,
+            "thresholds": str(args.thresholds),
+            "count": len(events),
+            "time_origin_s": float(log.t[0]),
+            "events": [{"start": e.start, "end": e.end} for e in events],
+        },
+    )
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from coexist import bench
 
@@ -88,6 +150,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     c.add_argument("--no-friction", action="store_true", help="leave the friction model out")
     c.set_defaults(fn=cmd_check_model)
+
+    for name, fn, helptext in (
+        ("calibrate", cmd_calibrate, "detection thresholds from a contact-free log"),
+        ("detect", cmd_detect, "contact events in a log, with thresholds from calibrate"),
+    ):
+        c = sub.add_parser(name, help=helptext)
+        c.add_argument("log", help=".npz or .csv joint log")
+        c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+        c.add_argument("--json", help="write the result to this file")
+        c.add_argument(
+            "--key",
+            action="append",
+            default=[],
+            metavar="SIGNAL=NAME",
+            help="map a signal (t, q, dq, ddq, tau) to the log's key; repeatable",
+        )
+        c.add_argument("--samples", metavar="START:STOP", help="use only these samples")
+        if name == "calibrate":
+            c.add_argument("--gain", type=float, default=50.0, help="observer gain K_I [1/s]")
+            c.add_argument("--margin", type=float, default=1.5, help="threshold / max residual")
+            c.add_argument("--floor", type=float, default=0.05, help="added to thresholds [Nm]")
+        else:
+            c.add_argument("--thresholds", required=True, help="JSON file from calibrate")
+        c.set_defaults(fn=fn)
 
     b = sub.add_parser("bench", help="timings (min/median/max) with the machine recorded")
     b.add_argument("names", nargs="*", help="only figures/groups starting with these")

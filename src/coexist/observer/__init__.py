@@ -1,0 +1,23 @@
+"""Collision detection and contact force estimation from joint torques (SPEC section 2)."""
+
+from coexist.observer.calibration import Thresholds, calibrate
+from coexist.observer.collision_detector import (
+    CollisionDetector,
+    Detection,
+    Event,
+    detect_events,
+)
+from coexist.observer.force_estimator import ForceEstimate, estimate_force
+from coexist.observer.momentum_observer import MomentumObserver
+
+__all__ = [
+    "CollisionDetector",
+    "Detection",
+    "Event",
+    "ForceEstimate",
+    "MomentumObserver",
+    "Thresholds",
+    "calibrate",
+    "detect_events",
+    "estimate_force",
+]

@@ -112,6 +112,7 @@ class RobotModel:
         self._frame_ids = {name: full.getFrameId(name) for name in self.link_names}
         self._ee_id = self.frame_id(self.ee_frame)
         self._J6 = np.zeros((6, self.n))
+        self._IS = np.hstack([np.eye(3), np.zeros((3, 3))])
         self._q_last: np.ndarray | None = None
 
     # ----------------------------------------------------------------- names and checks
@@ -209,15 +210,18 @@ class RobotModel:
         """
         q = self.check_q(q)
         point = np.asarray(point, dtype=float)
-        if point.shape != (3,) or not np.isfinite(point).all():
+        if point.shape != (3,) or not math.isfinite(point.dot(point)):
             raise InputError(f"contact point must be a finite (3,) world position, got {point}")
         fid = self.frame_id(link)
         J = pin.computeFrameJacobian(self.model, self.data, q, fid, _WORLD_ALIGNED)
-        r = point - self.data.oMf[fid].translation
-        res = J[:3] - skew(r) @ J[3:]
+        x, y, z = (point - self.data.oMf[fid].translation).tolist()
+        A = self._IS  # [I  -S(x_ic)], identity part preset
+        A[0, 4], A[0, 5] = z, -y
+        A[1, 3], A[1, 5] = -z, x
+        A[2, 3], A[2, 4] = y, -x
         if out is None:
-            return res
-        out[...] = res
+            return A @ J
+        np.matmul(A, J, out=out)
         return out
 
     # ----------------------------------------------------------------- dynamics
@@ -264,6 +268,24 @@ class RobotModel:
             return h.copy()
         out[...] = h
         return out
+
+    def observer_terms(
+        self, q: np.ndarray, dq: np.ndarray, p_out: np.ndarray, h_out: np.ndarray
+    ) -> None:
+        """Momentum ``p = M dq`` and ``h = C^T dq - g`` [Nm s, Nm] into the given (n,) buffers.
+
+        What the momentum observer needs each sample, in one pass (``q``, ``dq`` checked).
+        """
+        q = self.check_q(q)
+        dq = self.check_q(dq, "dq")
+        model, data = self.model, self.data
+        M = pin.crba(model, data, q)  # upper triangle only
+        iu = self._triu
+        M[iu[1], iu[0]] = M[iu]
+        np.matmul(M, dq, out=p_out)
+        C = pin.computeCoriolisMatrix(model, data, q, dq)
+        np.matmul(dq, C, out=h_out)  # C^T dq
+        h_out -= pin.computeGeneralizedGravity(model, data, q)
 
     def momentum(self, q: np.ndarray, dq: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """(n,) generalized momentum ``p = M(q) dq`` [Nm s]."""

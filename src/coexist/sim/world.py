@@ -151,7 +151,12 @@ class World:
         self._q_ref = np.zeros(self.n)
         self._dq_ref = np.zeros(self.n)
         self._tau_ff = np.zeros(self.n)
+        self._tau_applied = np.zeros(self.n)
+        self._tau_sum = np.zeros(self.n)
+        self._tau_count = 0
+        self._tau_last: np.ndarray | None = None
         self._substeps = max(1, round(self.config.fri.control_period_s / self.config.physics_dt))
+        self._callbacks: list[Callable[[World], None]] = []
         self.reset(q0)
 
     # ----------------------------------------------------------------- building
@@ -314,6 +319,11 @@ class World:
         self._dq_ref[:] = 0.0
         mujoco.mj_forward(self.model, self.data)
         self._update_control()
+        mujoco.mj_forward(self.model, self.data)
+        self._tau_applied[:] = self.data.qfrc_actuator[self._dadr]
+        self._tau_sum[:] = 0.0
+        self._tau_count = 0
+        self._tau_last = None
 
     def set_qpos(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
         """Teleport the robot to ``q`` [rad] (and ``dq`` [rad/s]) and recompute (for checks)."""
@@ -322,14 +332,20 @@ class World:
         mujoco.mj_forward(self.model, self.data)
 
     def joint_state(self) -> JointState:
-        """Joint positions, velocities and the measured joint torque (noise-free)."""
+        """Joint positions, velocities and the measured joint torque (noise-free).
+
+        The torque is that of an integrating sensor: the mean joint torque applied since the
+        previous call (over one control period when called once per period), so that sampled
+        torques explain the momentum change between samples exactly, as the observer assumes
+        (see :class:`coexist.observer.MomentumObserver`, ``torque_sampling="mean"``).
+        """
         d = self.data
-        return JointState(
-            float(d.time),
-            d.qpos[self._qadr].copy(),
-            d.qvel[self._dadr].copy(),
-            d.qfrc_actuator[self._dadr].copy(),
-        )
+        if self._tau_count:
+            self._tau_last = self._tau_sum / self._tau_count
+            self._tau_sum[:] = 0.0
+            self._tau_count = 0
+        tau = self._tau_last.copy() if self._tau_last is not None else self._tau_applied.copy()
+        return JointState(float(d.time), d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), tau)
 
     # ----------------------------------------------------------------- control
     def command_velocity(self, dq_cmd: np.ndarray) -> None:
@@ -351,17 +367,31 @@ class World:
         d.ctrl[self._pos_act] = self._q_ref
         d.ctrl[self._ff_act] = tau_ff
 
+    def add_step_callback(self, fn: Callable[[World], None]) -> None:
+        """Call ``fn(world)`` before every physics step (pushers apply their forces there)."""
+        self._callbacks.append(fn)
+
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps, integrating the velocity reference at each one."""
         dt = self.config.physics_dt
         d = self.data
         for _ in range(n):
+            for fn in self._callbacks:
+                fn(self)
             self._q_ref += self._dq_ref * dt
             np.clip(self._q_ref, self.robot.q_min, self.robot.q_max, out=self._q_ref)
             self._update_control()
             if self.robot.friction is not None:
                 d.qfrc_applied[self._dadr] = -self.robot.friction.torque(d.qvel[self._dadr])
+            v_before = d.qvel[self._dadr].copy()
             mujoco.mj_step(self.model, d)
+            # implicitfast integrates the impedance's damping at the new velocity: the torque
+            # the joints really received over the step is qfrc_actuator - kv (v+ - v).
+            np.subtract(d.qvel[self._dadr], v_before, out=v_before)
+            np.multiply(v_before, self.damping, out=v_before)
+            np.subtract(d.qfrc_actuator[self._dadr], v_before, out=self._tau_applied)
+            self._tau_sum += self._tau_applied
+            self._tau_count += 1
         if not np.isfinite(d.qpos).all():
             raise SimulationError(f"the simulation diverged at t = {d.time:.3f} s")
 

@@ -1,0 +1,100 @@
+"""CollisionDetector: the residual threshold test of SPEC eq. 4 with anti-chattering.
+
+``CD = max_k |r_k| / r_low,k``; a contact is detected when ``CD > 1``. Against chattering (our
+rule, documented): once detected, the contact stays detected until ``CD`` has stayed below
+``release_ratio`` (default 0.7) for ``release_time_s`` (default 20 ms). Detection itself is
+immediate (no minimum duration), which keeps the detection delay at one sample.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from coexist.errors import InputError
+
+
+class Detection(NamedTuple):
+    """Output of one detector step."""
+
+    detected: bool  # contact present (with hysteresis)
+    ratio: float  # CD = max_k |r_k| / r_low,k [-]
+    joint: int  # index of the joint with the largest ratio
+    onset: bool  # True on the sample the contact is first detected
+
+
+class CollisionDetector:
+    """Per-joint threshold detector.
+
+    Args:
+        thresholds: ``r_low`` per joint [Nm], shape (n,), all > 0.
+        release_ratio: ``CD`` below which a detected contact may end, in (0, 1].
+        release_time_s: how long ``CD`` must stay below ``release_ratio`` [s].
+    """
+
+    def __init__(
+        self, thresholds: np.ndarray, release_ratio: float = 0.7, release_time_s: float = 0.02
+    ) -> None:
+        th = np.asarray(thresholds, dtype=float)
+        if th.ndim != 1 or not np.isfinite(th).all() or np.any(th <= 0):
+            raise InputError(f"thresholds r_low must be a finite vector > 0 [Nm], got {th}")
+        if not 0 < release_ratio <= 1:
+            raise InputError(f"release_ratio must be in (0, 1], got {release_ratio}")
+        self.thresholds = th
+        self._inv = 1.0 / th
+        self.release_ratio = release_ratio
+        self.release_time_s = release_time_s
+        self._abs = np.empty_like(th)
+        self.reset()
+
+    def reset(self) -> None:
+        self.detected = False
+        self._below_s = 0.0
+
+    def step(self, r: np.ndarray, dt: float) -> Detection:
+        """Test residual ``r`` (n,) [Nm] after a sample of ``dt`` [s]."""
+        r = np.asarray(r)
+        if r.shape != self.thresholds.shape:
+            raise InputError(f"residual must have shape {self.thresholds.shape}, got {r.shape}")
+        np.abs(r, out=self._abs)
+        self._abs *= self._inv
+        j = int(np.argmax(self._abs))
+        ratio = float(self._abs[j])
+        if not np.isfinite(ratio):
+            raise InputError(f"residual has non-finite values: {r.tolist()}")
+        onset = False
+        if ratio > 1.0:
+            onset = not self.detected
+            self.detected = True
+            self._below_s = 0.0
+        elif self.detected:
+            self._below_s = self._below_s + dt if ratio < self.release_ratio else 0.0
+            if self._below_s >= self.release_time_s - 1e-9:  # sum of float dt's
+                self.detected = False
+        return Detection(self.detected, ratio, j, onset)
+
+
+class Event(NamedTuple):
+    """A detected contact interval [s]."""
+
+    start: float
+    end: float
+
+
+def detect_events(t: np.ndarray, residuals: np.ndarray, detector: CollisionDetector) -> list[Event]:
+    """Contact intervals of a residual history (N, n) sampled at ``t`` (N,) [s]."""
+    detector.reset()
+    events: list[Event] = []
+    start: float | None = None
+    for k in range(len(t)):
+        dt = float(t[k] - t[k - 1]) if k else 0.0
+        det = detector.step(residuals[k], dt)
+        if det.onset:
+            start = float(t[k])
+        if start is not None and not det.detected:
+            events.append(Event(start, float(t[k])))
+            start = None
+    if start is not None:
+        events.append(Event(start, float(t[-1])))
+    return events

@@ -1,0 +1,190 @@
+"""Scripted, compliant pushers: a person's hand and forearm (capsules), a box, a probe sphere.
+
+A pusher is a free-floating body (three slide joints: it translates, it does not rotate, and
+gravity is compensated) driven towards a scripted target by a force-limited spring-damper,
+``F = sat(K (x_target - x) - D v, F_max)``. Pressed against the robot, it pushes with whatever
+force the spring reaches, at most ``F_max``: contact forces arise from the interaction, like a
+person's push, not from a script.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+
+from coexist.errors import ConfigError
+from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
+
+SHAPES = ("sphere", "capsule", "box")
+
+
+@dataclass(frozen=True)
+class Waypoint:
+    """Target of a pusher at time ``t`` [s]: ``position`` (3,) [m], spring force cap [N]."""
+
+    t: float
+    position: tuple[float, float, float]
+    max_force: float | None = None  # None: keep the pusher's max_force
+
+
+@dataclass(frozen=True)
+class PusherSpec:
+    """One scripted obstacle.
+
+    Attributes:
+        name: unique body name.
+        shape: ``sphere`` (size: radius), ``capsule`` (radius, half-length) or ``box``
+            (half-extents x, y, z) [m].
+        size: shape parameters [m].
+        axis: direction of a capsule's axis in the world (unit vector), or the box's x axis.
+        mass: [kg].
+        stiffness: spring towards the target [N/m].
+        damping: [N s/m].
+        max_force: spring force cap [N].
+        waypoints: targets over time, linearly interpolated; before the first and after the
+            last the pusher holds the end targets.
+        friction: sliding friction coefficient with the robot [-].
+    """
+
+    name: str
+    shape: str
+    size: tuple[float, ...]
+    waypoints: tuple[Waypoint, ...]
+    axis: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    mass: float = 1.0
+    stiffness: float = 400.0
+    damping: float = 40.0
+    max_force: float = 30.0
+    friction: float = 0.8
+    rgba: tuple[float, float, float, float] = (0.9, 0.75, 0.6, 1.0)
+
+    def __post_init__(self) -> None:
+        if self.shape not in SHAPES:
+            raise ConfigError(f"pusher {self.name!r}: shape {self.shape!r}; choose from {SHAPES}")
+        need = {"sphere": 1, "capsule": 2, "box": 3}[self.shape]
+        if len(self.size) != need or min(self.size) <= 0:
+            raise ConfigError(
+                f"pusher {self.name!r}: a {self.shape} needs {need} positive size values [m], "
+                f"got {self.size}"
+            )
+        if not self.waypoints:
+            raise ConfigError(f"pusher {self.name!r}: needs at least one waypoint")
+        times = [w.t for w in self.waypoints]
+        if any(b < a for a, b in zip(times, times[1:], strict=False)):
+            raise ConfigError(f"pusher {self.name!r}: waypoint times must not decrease: {times}")
+        for val, key in (
+            (self.mass, "mass"),
+            (self.stiffness, "stiffness"),
+            (self.max_force, "max_force"),
+        ):
+            if not val > 0:
+                raise ConfigError(f"pusher {self.name!r}: {key} must be > 0, got {val}")
+
+    def target(self, t: float) -> tuple[np.ndarray, float]:
+        """Target position (3,) [m] and force cap [N] at time ``t`` [s]."""
+        wps = self.waypoints
+        if t <= wps[0].t:
+            w = wps[0]
+            return np.array(w.position, float), w.max_force or self.max_force
+        for a, b in zip(wps, wps[1:], strict=False):
+            if t <= b.t:
+                s = (t - a.t) / (b.t - a.t) if b.t > a.t else 1.0
+                pos = (1 - s) * np.array(a.position) + s * np.array(b.position)
+                return pos, (b.max_force or self.max_force)
+        w = wps[-1]
+        return np.array(w.position, float), w.max_force or self.max_force
+
+
+def _axis_quat(axis: Sequence[float]) -> np.ndarray:
+    """Quaternion turning +z onto ``axis``."""
+    a = np.asarray(axis, dtype=float)
+    a /= np.linalg.norm(a)
+    q = np.empty(4)
+    mujoco.mju_quatZ2Vec(q, a)
+    return q
+
+
+@dataclass
+class Pusher:
+    """A :class:`PusherSpec` inside a world: builds its body and drives it every physics step."""
+
+    spec: PusherSpec
+    _dofs: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
+    _qadr: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
+    geom_name: str = ""
+
+    def build(self, mj: mujoco.MjSpec) -> None:
+        sp = self.spec
+        start, _ = sp.target(0.0)
+        body = mj.worldbody.add_body(name=sp.name, pos=start.tolist(), gravcomp=1.0)
+        for i, ax in enumerate(np.eye(3)):
+            body.add_joint(
+                name=f"{sp.name}/slide{i}",
+                type=mujoco.mjtJoint.mjJNT_SLIDE,
+                axis=ax.tolist(),
+                damping=0.0,
+            )
+        gtype = {
+            "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
+            "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+            "box": mujoco.mjtGeom.mjGEOM_BOX,
+        }[sp.shape]
+        size = list(sp.size) + [0.0] * (3 - len(sp.size))
+        self.geom_name = f"{sp.name}/geom"
+        body.add_geom(
+            name=self.geom_name,
+            type=gtype,
+            size=size,
+            quat=_axis_quat(sp.axis).tolist(),
+            mass=sp.mass,
+            rgba=list(sp.rgba),
+            friction=[sp.friction, 0.005, 0.0001],
+            contype=OBSTACLE_CONTYPE,
+            conaffinity=OBSTACLE_CONAFFINITY,
+        )
+
+    def attach(self, world: World) -> None:
+        m = world.model
+        jids = [m.joint(f"{self.spec.name}/slide{i}").id for i in range(3)]
+        self._dofs = np.array([m.jnt_dofadr[j] for j in jids])
+        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        start, _ = self.spec.target(0.0)
+        self._origin = start
+        world.add_step_callback(self.apply)
+
+    def position(self, world: World) -> np.ndarray:
+        """World position of the pusher's centre [m], (3,)."""
+        return self._origin + world.data.qpos[self._qadr]
+
+    def apply(self, world: World) -> None:
+        d = world.data
+        target, fmax = self.spec.target(float(d.time))
+        x = self._origin + d.qpos[self._qadr]
+        v = d.qvel[self._dofs]
+        f = self.spec.stiffness * (target - x) - self.spec.damping * v
+        norm = float(np.linalg.norm(f))
+        if norm > fmax:
+            f *= fmax / norm
+        d.qfrc_applied[self._dofs] = f
+
+
+def build_pushers(
+    specs: Sequence[PusherSpec],
+) -> tuple[list[Pusher], Callable[[mujoco.MjSpec], None]]:
+    """Pushers for ``specs`` and a ``build_extra`` callback for :class:`World`.
+
+    After the world is made, call ``pusher.attach(world)`` for each.
+    """
+    names = [s.name for s in specs]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"pusher names must be unique, got {names}")
+    pushers = [Pusher(s) for s in specs]
+
+    def build(mj: mujoco.MjSpec) -> None:
+        for p in pushers:
+            p.build(mj)
+
+    return pushers, build
