@@ -133,6 +133,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_run(args: argparse.Namespace) -> int:
+    from coexist.experiments.run import run
+
+    metrics = run(args.scenario, args.out, seed=args.seed, duration=args.duration)
+    keys = [k for k in metrics if "." in k]
+    for k in keys:
+        v = metrics[k]
+        print(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
+    print("states: " + " -> ".join(f"{s['state']}@{s['t']:.2f}s" for s in metrics["states"]))
+    print(f"wrote {args.out}/metrics.json, log.npz, fig5.png, snapshots.png")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="coexist", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -179,6 +192,13 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("names", nargs="*", help="only figures/groups starting with these")
     b.add_argument("--json", help="write the figures to this file")
     b.set_defaults(fn=cmd_bench)
+
+    r = sub.add_parser("run", help="simulate a scenario: metrics, log, Fig. 5, snapshots")
+    r.add_argument("scenario", help="a built-in name (paper, ...) or a TOML file")
+    r.add_argument("--out", required=True, help="output folder")
+    r.add_argument("--seed", type=int, help="override the scenario's seed")
+    r.add_argument("--duration", type=float, help="simulate only this long [s]")
+    r.set_defaults(fn=cmd_run)
 
     d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")
     d.add_argument("--out", default="out/demo", help="output folder")

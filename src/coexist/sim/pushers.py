@@ -47,6 +47,8 @@ class PusherSpec:
         waypoints: targets over time, linearly interpolated; before the first and after the
             last the pusher holds the end targets.
         friction: sliding friction coefficient with the robot [-].
+        contact_timeconst: MuJoCo contact time constant of the pusher's surface [s]
+            (critically damped): a soft surface like a hand, 30 ms; MuJoCo's default is 20 ms.
     """
 
     name: str
@@ -58,7 +60,8 @@ class PusherSpec:
     stiffness: float = 400.0
     damping: float = 40.0
     max_force: float = 30.0
-    friction: float = 0.8
+    friction: float = 0.3
+    contact_timeconst: float = 0.03
     rgba: tuple[float, float, float, float] = (0.9, 0.75, 0.6, 1.0)
 
     def __post_init__(self) -> None:
@@ -159,9 +162,13 @@ class Pusher:
         """World position of the pusher's centre [m], (3,)."""
         return self._origin + world.data.qpos[self._qadr]
 
+    def target_at(self, world: World) -> tuple[np.ndarray, float]:
+        """Spring target (3,) [m] and force cap [N] now; subclasses script it differently."""
+        return self.spec.target(float(world.data.time))
+
     def apply(self, world: World) -> None:
         d = world.data
-        target, fmax = self.spec.target(float(d.time))
+        target, fmax = self.target_at(world)
         x = self._origin + d.qpos[self._qadr]
         v = d.qvel[self._dofs]
         f = self.spec.stiffness * (target - x) - self.spec.damping * v
@@ -188,3 +195,81 @@ def build_pushers(
             p.build(mj)
 
     return pushers, build
+
+
+class LinkPusher(Pusher):
+    """A pusher whose pushes aim at points on robot links (the scenario format's pushers).
+
+    Each push (``PushConfig``: link, point in the link frame, world direction, times, depth,
+    force caps) moves the spring target from the parking place to a stand-off point
+    ``standoff`` before the link point, then through it to ``depth`` past it, holds, and goes
+    back. The link point is read from the robot when the push starts (or all along with
+    ``follow``).
+    """
+
+    standoff = 0.12  # [m]
+    approach_s = 1.0  # time to close the stand-off distance [s]: a gentle touch, no impact
+
+    def __init__(self, spec: PusherSpec, park: np.ndarray, pushes: Sequence[object]) -> None:
+        super().__init__(spec)
+        self.park = np.asarray(park, dtype=float)
+        self.pushes = list(pushes)
+        self._anchor: dict[int, np.ndarray] = {}
+
+    def extent(self, d: np.ndarray) -> float:
+        """Distance from the pusher's centre to its surface along unit direction ``d`` [m]."""
+        sp = self.spec
+        a = np.asarray(sp.axis, dtype=float)
+        a /= np.linalg.norm(a)
+        if sp.shape == "sphere":
+            return sp.size[0]
+        if sp.shape == "capsule":
+            return sp.size[0] + sp.size[1] * abs(float(a @ d))
+        # box: its x axis along ``axis`` (rotated from z as the geom is), half-extents size
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, _axis_quat(a))
+        R = R.reshape(3, 3)
+        return float(sum(h * abs(float(R[:, i] @ d)) for i, h in enumerate(sp.size)))
+
+    def _link_point(self, world: World, push: object) -> np.ndarray:
+        T = world.link_pose(push.link)  # type: ignore[attr-defined]
+        return T[:3, :3] @ np.asarray(push.point) + T[:3, 3]  # type: ignore[attr-defined]
+
+    def target_at(self, world: World) -> tuple[np.ndarray, float]:
+        t = float(world.data.time)
+        for i, push in enumerate(self.pushes):
+            end = push.end if push.end is not None else push.release + 1.0
+            if not push.start <= t < end:
+                continue
+            if i not in self._anchor or push.follow:
+                self._anchor[i] = self._link_point(world, push)
+            p = self._anchor[i]
+            d = np.asarray(push.direction, dtype=float)
+            d /= np.linalg.norm(d)
+            # targets are for the pusher's leading surface: its centre trails by its extent
+            lead = self.extent(d)
+            pre = p - d * (self.standoff + lead)
+            deep = p + d * (push.depth - lead)
+            p = p - d * lead
+            f0 = push.max_force if push.max_force is not None else self.spec.max_force
+            f1 = push.max_force_end if push.max_force_end is not None else f0
+            t_pre = max(push.start, push.contact - self.approach_s)
+
+            def lerp(a: np.ndarray, b: np.ndarray, t0: float, t1: float) -> np.ndarray:
+                s = 1.0 if t1 <= t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+                s = s * s * (3 - 2 * s)  # smooth start and stop
+                return (1 - s) * a + s * b
+
+            if t < t_pre:
+                return lerp(self.park, pre, push.start, t_pre), f0
+            if t < push.contact:
+                return lerp(pre, p, t_pre, push.contact), f0
+            if t < push.release:
+                span = push.release - push.contact
+                fcap = f0 + (f1 - f0) * ((t - push.contact) / span if span > 0 else 1.0)
+                return lerp(p, deep, push.contact, push.contact + 0.5), fcap
+            t_back = min(push.release + 0.4, end)
+            if t < t_back:
+                return lerp(deep, pre, push.release, t_back), f1
+            return lerp(pre, self.park, t_back, end), f1
+        return self.park.copy(), self.spec.max_force

@@ -1,0 +1,550 @@
+"""ContactController: the contact-aware redundancy controller of the paper (Sec. IV, SPEC 4).
+
+One call of :meth:`ContactController.step` per control period (200 Hz) maps the measured joint
+positions and the current contact estimate to a joint-velocity command for the FRI interface.
+
+States (eq. 13), with ``u = xd_dot + K_p (x_d - x)`` and ``P = I - J# J``:
+
+- ``IDLE``  (``||F|| <= F_relax``):          ``dq = J# u + P K_0 (q_d - q)``
+- ``RELAX`` (``F_relax < ||F|| <= F_abort``):
+  ``dq = J# u + P (K_0 (q_d - q) + J_c# K_f F)`` (eq. 12)
+- ``ABORT`` (``||F|| > F_abort``):            ``dq = J_c# xc_dot + P_c K_n (q_c,d - q)`` with the
+  admittance ``xc_dot = K_a (F + K_e (x_c,d - x_c))`` (eqs. 6, 7), capped at
+  ``max_contact_speed``; the task is abandoned and its clock frozen.
+- ``SAFE_STOP`` (ours): a contact is being handled (residual flag or ``||F|| > F_relax``) but no
+  contact point newer than ``point_timeout`` exists (vision lost, occlusion). Without a point
+  there is no trustworthy ``J_c`` (and the observer's ``F`` is built on one), so the controller
+  neither moves along a stale ``J_c`` nor keeps a task that may be pushing into the obstacle: it
+  brings the last command linearly to zero in ``N_s`` periods and holds still. It leaves to ABORT
+  as soon as a fresh point arrives while the contact persists (the task is already abandoned), or
+  resumes the task once the contact has been over for ``release_dwell``.
+
+Contact point. A point given in ``ContactInput`` is stored as a *material point* of its link
+(link-frame coordinates); ``x_c`` and ``J_c = [I  -S(x_c - x_i)] J_i`` (eq. 10) are re-evaluated at
+the current ``q`` each period, so a point that is a few frames old still follows the link.
+Contact onset ``t_c`` is the first period of the episode in which the contact is seen (residual
+flag or ``||F|| > F_relax``); ``q_c,d = q(t_c)`` and ``x_c,d`` is the position of the contact's
+material point at ``q_c,d``, so ``x_c,d - x_c`` is exactly how far the robot has yielded at the
+contact (our reading of eqs. 6-7: "x_c,d = x_c(t_c)" for a point that vision may refine later).
+In ABORT the admittance acts on the material point captured at the switch.
+
+Transitions:
+- into ABORT, eq. 14: ``dq_tr(h) = (h / N_s) dq_adm(h) + (1 - h / N_s) dq_abort``, ``h = 1..N_s``,
+  ``dq_abort`` the last command; the state is ABORT from the first period in which
+  ``||F|| > F_abort``.
+- back to IDLE from ABORT when ``||F|| <= f_release`` (default ``F_relax``) and
+  ``||x_c,d - x_c|| <= admittance_tolerance``; and from SAFE_STOP as described above. The task
+  resumes where it was abandoned: a minimum-jerk re-entry (peak ``resume_speed``) brings
+  ``x_d`` from the current end-effector position back to ``x_d(tau_a)``, then the trajectory clock
+  restarts at ``tau_a`` with its rate ramped 0 -> 1 over ``resume_ramp_time`` (continuous
+  ``xd_dot``); the command is blended over ``N_s`` periods as in eq. 14 (no jump in ``dq``).
+  A new contact is then handled again like the first one.
+- RELAX <-> IDLE switch as in the paper (eq. 12), without blending; the task clock runs on.
+
+Discrete time, eq. 15: ``dq_c,k = dq_k + lambda P_k dq_c,k-1`` with ``P_k`` the null-space projector
+of the task being executed (``P`` in IDLE/RELAX, ``P_c`` in ABORT — in abort the contact is the
+task). Then :class:`~coexist.control.joint_limiter.JointLimiter` enforces velocity and position
+limits (null-space part scaled first).
+
+Bad input: non-finite or wrongly shaped ``q``, force or point raise
+:class:`~coexist.errors.InputError`; an unknown link raises
+:class:`~coexist.errors.UnknownNameError`; time going backwards raises ``InputError``. A point on
+the fixed base (``J_c = 0``) is unusable and treated as "no contact point"; a rank-deficient
+``J_c`` (links near the base, a point on a joint axis) is handled by the damped pseudoinverse,
+which gives no motion along the lost directions.
+"""
+
+from __future__ import annotations
+
+import math
+from enum import StrEnum
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from coexist.control.controller_config import ControllerConfig
+from coexist.control.damped_pseudoinverse import DampedPseudoinverse
+from coexist.control.joint_limiter import JointLimiter
+from coexist.control.trajectory import Trajectory, min_jerk
+from coexist.errors import InputError
+from coexist.robot.model import RobotModel
+
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+class ControlState(StrEnum):
+    """State of the contact controller (eq. 13, plus the safe stop)."""
+
+    IDLE = "idle"
+    RELAX = "relax"
+    ABORT = "abort"
+    SAFE_STOP = "safe_stop"
+
+
+class ContactInput(NamedTuple):
+    """What the observer and the vision give the controller at one period.
+
+    Attributes:
+        force: (3,) estimated contact force ``F_hat`` in the world frame [N].
+        link: link the contact point is on (None when vision has no point).
+        point: (3,) contact point in the world frame [m] (None when vision has no point).
+        detected: the residual detector's flag (eq. 4).
+        t_point: time stamp of ``point`` [s] (None: taken as the current time).
+    """
+
+    force: np.ndarray
+    link: str | None = None
+    point: np.ndarray | None = None
+    detected: bool = True
+    t_point: float | None = None
+
+
+class ControlOutput(NamedTuple):
+    """One control period's result (arrays are fresh copies, safe to keep).
+
+    Attributes:
+        dq: (n,) joint velocity command [rad/s], within the velocity and position limits.
+        state: the controller state after this period.
+        x: (3,) end-effector position [m].
+        x_d: (3,) desired end-effector position [m] (in ABORT / SAFE_STOP: where the task was
+            abandoned).
+        admittance_error: (3,) ``x_c,d - x_c`` [m] during a contact episode (RELAX, ABORT),
+            zeros otherwise.
+        task_error: ``||x_d - x||`` [m].
+    """
+
+    dq: np.ndarray
+    state: ControlState
+    x: np.ndarray
+    x_d: np.ndarray
+    admittance_error: np.ndarray
+    task_error: float
+
+
+def _vec3(name: str, v: object) -> np.ndarray:
+    if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (3,):
+        if math.isfinite(float(v.dot(v))):
+            return v
+    arr = np.asarray(v, dtype=float)
+    if arr.shape != (3,):
+        raise InputError(f"contact {name} must have shape (3,), got {arr.shape}")
+    if not np.isfinite(arr).all():
+        raise InputError(f"contact {name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class ContactController:
+    """Three-state contact-aware redundancy controller (idle / relax / abort, + safe stop).
+
+    Args:
+        robot: the arm's kinematics (the controller keeps its own Pinocchio data).
+        trajectory: desired end-effector trajectory, sampled on the controller's task clock.
+        config: gains and thresholds (defaults: the paper's).
+        q_d: (n,) desired posture of the null-space term [rad]; default: ``q`` at the first step.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        trajectory: Trajectory,
+        config: ControllerConfig | None = None,
+        q_d: np.ndarray | None = None,
+    ) -> None:
+        self.robot = robot
+        self.trajectory = trajectory
+        self.config = cfg = config if config is not None else ControllerConfig()
+        n = self.n = robot.n
+        self._model = robot.model
+        self._data = robot.model.createData()
+        self._data_cd = robot.model.createData()  # kinematics at q_c,d
+        self._ee = robot.frame_id(robot.ee_frame)
+        self._q_d_given = None if q_d is None else robot.check_q(q_d, "q_d").copy()
+        self.k_p = cfg.gain("k_p", 3)
+        self.k_0 = cfg.gain("k_0", n)
+        self.k_f = cfg.gain("k_f", 3)
+        self.k_a = cfg.gain("k_a", 3)
+        self.k_e = cfg.gain("k_e", 3)
+        self.k_n = cfg.gain("k_n", n)
+        self._f_release = cfg.release_force
+        self.task_pinv = DampedPseudoinverse(3, n, cfg.task_sigma_threshold, cfg.task_damping_max)
+        self.contact_pinv = DampedPseudoinverse(
+            3, n, cfg.contact_sigma_threshold, cfg.contact_damping_max
+        )
+        self.limiter = JointLimiter(
+            robot, cfg.control_period, cfg.velocity_margin, cfg.limit_margin, cfg.limit_deceleration
+        )
+        # buffers
+        self._x = np.empty(3)
+        self._xd = np.empty(3)
+        self._vd = np.empty(3)
+        self._u = np.empty(3)
+        self._Jp = np.empty((n, 3))
+        self._P = np.empty((n, n))
+        self._Jc = np.empty((3, n))
+        self._Jcp = np.empty((n, 3))
+        self._Pc = np.empty((n, n))
+        self._S = np.zeros((3, 3))
+        self._xc = np.empty(3)
+        self._xcd = np.empty(3)
+        self._e_adm = np.zeros(3)
+        self._w3 = np.empty(3)
+        self._wn = np.empty(n)
+        self._a = np.empty(n)
+        self._b = np.empty(n)
+        self._dq = np.zeros(n)
+        self._zero3 = np.zeros(3)
+        self.reset()
+
+    # ------------------------------------------------------------------ state
+    def reset(self) -> None:
+        """Back to the initial state: IDLE, task clock at 0 (restarts on the next step)."""
+        self.state = ControlState.IDLE
+        self.q_d = None if self._q_d_given is None else self._q_d_given.copy()
+        self._t_prev: float | None = None
+        self._dq_prev = np.zeros(self.n)
+        # task clock: tau = tau_base + g(t - t_base), g = identity or a 0 -> 1 rate ramp
+        self._mode = "track"  # "track" | "frozen" | "reentry"
+        self._tau_base = 0.0
+        self._t_base: float | None = None
+        self._ramp = False
+        self._tau = 0.0
+        self._reentry: tuple[np.ndarray, np.ndarray, float, float] | None = None
+        # contact bookkeeping
+        self._pt_fid = -1  # material point: frame id, link-frame coordinates, time stamp
+        self._pt_local = np.zeros(3)
+        self._pt_time = -math.inf
+        self._need_since: float | None = None
+        self._over_since: float | None = None
+        self._recovered_since: float | None = None
+        self.q_cd: np.ndarray | None = None
+        self._onset_fk = False
+        self._anchor_fid = -1
+        self._anchor_local = np.zeros(3)
+        self.x_cd = np.zeros(3)
+        # transitions
+        self._blend_h = 0
+        self._blend_n = 0
+        self._blend_from = np.zeros(self.n)
+        self._stop_h = 0
+        self._stop_from = np.zeros(self.n)
+
+    @property
+    def task_time(self) -> float:
+        """The trajectory clock ``tau`` [s] (stops in ABORT / SAFE_STOP, re-timed on resume)."""
+        return self._tau
+
+    # ------------------------------------------------------------------ helpers
+    def _point_world(self, fid: int, local: np.ndarray, data: pin.Data, out: np.ndarray) -> None:
+        M = data.oMf[fid]
+        np.matmul(M.rotation, local, out=out)
+        out += M.translation
+
+    def _contact_jacobian(self, fid: int, xc: np.ndarray) -> np.ndarray:
+        """``J_c = [I  -S(x_c - x_i)] J_i`` (eq. 10) at the current kinematics, into ``_Jc``."""
+        J6 = pin.getFrameJacobian(self._model, self._data, fid, _LWA)
+        r = xc - self._data.oMf[fid].translation
+        S = self._S
+        S[0, 1], S[0, 2] = -r[2], r[1]
+        S[1, 0], S[1, 2] = r[2], -r[0]
+        S[2, 0], S[2, 1] = -r[1], r[0]
+        Jc = self._Jc
+        np.matmul(S, J6[3:], out=Jc)
+        np.subtract(J6[:3], Jc, out=Jc)
+        return Jc
+
+    def _projector(self, Jp: np.ndarray, J: np.ndarray, out: np.ndarray) -> np.ndarray:
+        np.matmul(Jp, J, out=out)
+        np.negative(out, out=out)
+        out.flat[:: self.n + 1] += 1.0
+        return out
+
+    def _tau_at(self, t: float) -> float:
+        assert self._t_base is not None
+        s = t - self._t_base
+        if not self._ramp:
+            return self._tau_base + s
+        T = self.config.resume_ramp_time
+        if s >= T:
+            return self._tau_base + s - 0.5 * T
+        u = max(s, 0.0) / T
+        return self._tau_base + T * u**3 * (1.0 - 0.5 * u)
+
+    def _rate_at(self, t: float) -> float:
+        assert self._t_base is not None
+        if not self._ramp:
+            return 1.0
+        u = (t - self._t_base) / self.config.resume_ramp_time
+        return 1.0 if u >= 1.0 else (0.0 if u <= 0.0 else u * u * (3.0 - 2.0 * u))
+
+    def _desired(self, t: float) -> None:
+        """``x_d``, ``xd_dot`` of the current mode into ``_xd``, ``_vd``."""
+        if self._mode == "reentry":
+            assert self._reentry is not None
+            start, delta, t0, T = self._reentry
+            if t - t0 < T:
+                s, ds = min_jerk((t - t0) / T)
+                np.multiply(delta, s, out=self._xd)
+                self._xd += start
+                np.multiply(delta, ds / T, out=self._vd)
+                return
+            # re-entry done: restart the clock at tau_a with a rate ramp
+            self._mode, self._ramp = "track", True
+            self._tau_base, self._t_base = self._tau, t0 + T
+        if self._mode == "track":
+            self._tau = self._tau_at(t)
+            self.trajectory.sample(self._tau, self._xd, self._vd)
+            rate = self._rate_at(t)
+            if rate != 1.0:
+                self._vd *= rate
+        else:  # frozen
+            self.trajectory.sample(self._tau, self._xd, self._vd)
+            self._vd[:] = 0.0
+
+    def _freeze(self) -> None:
+        if self._mode == "track":
+            self._mode = "frozen"
+        elif self._mode == "reentry":
+            self._mode = "frozen"  # tau still holds where the task was abandoned
+
+    def _start_blend(self) -> None:
+        self._blend_from[:] = self._dq_prev
+        self._blend_h = 0
+        self._blend_n = self.config.n_s
+
+    def _onset_kinematics(self) -> None:
+        if not self._onset_fk and self.q_cd is not None:
+            pin.framesForwardKinematics(self._model, self._data_cd, self.q_cd)
+            self._onset_fk = True
+
+    def _enter_abort(self, q: np.ndarray) -> None:
+        if self.q_cd is None:
+            self.q_cd = q.copy()
+        self._onset_kinematics()
+        self._anchor_fid = self._pt_fid
+        self._anchor_local[:] = self._pt_local
+        self._recovered_since = None
+        self._point_world(self._anchor_fid, self._anchor_local, self._data_cd, self.x_cd)
+        self._freeze()
+        self._start_blend()  # eq. 14
+        self.state = ControlState.ABORT
+
+    def _enter_safe_stop(self) -> None:
+        self._freeze()
+        self._stop_from[:] = self._dq_prev
+        self._stop_h = 0
+        self._blend_n = 0
+        self.state = ControlState.SAFE_STOP
+
+    def _resume(self, t: float) -> None:
+        """Back to IDLE: re-enter the path where it was left, blend the command."""
+        self.trajectory.sample(self._tau, self._xd, self._vd)
+        start = self._x.copy()
+        delta = self._xd - start
+        dist = float(np.linalg.norm(delta))
+        T = max(self.config.resume_min_time, 1.875 * dist / self.config.resume_speed)
+        self._reentry = (start, delta, t, T)
+        self._mode = "reentry"
+        self._start_blend()
+        self.q_cd = None
+        self._onset_fk = False
+        self._need_since = None
+        self._over_since = None
+        self.state = ControlState.IDLE
+
+    # ------------------------------------------------------------------ the control step
+    def step(self, t: float, q: np.ndarray, contact: ContactInput | None) -> ControlOutput:
+        """One control period at time ``t`` [s] with joint positions ``q`` (n,) [rad].
+
+        Returns the joint-velocity command and the controller's view of the task and contact.
+        """
+        cfg = self.config
+        q = self.robot.check_q(q)
+        t = float(t)
+        if not math.isfinite(t):
+            raise InputError(f"time must be finite, got {t}")
+        if self._t_prev is not None and t < self._t_prev:
+            raise InputError(f"time went backwards: {t} s after {self._t_prev} s")
+        if self._t_prev is None:
+            self._t_base = t
+            if self.q_d is None:
+                self.q_d = q.copy()
+        self._t_prev = t
+
+        # kinematics: one pass for every Jacobian of this period
+        model, data = self._model, self._data
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        J = pin.getFrameJacobian(model, data, self._ee, _LWA)[:3]
+        x = self._x
+        x[:] = data.oMf[self._ee].translation
+
+        # contact input
+        f = self._zero3
+        f_norm = 0.0
+        detected = False
+        if contact is not None:
+            f = _vec3("force", contact.force)
+            f_norm = math.sqrt(float(f.dot(f)))
+            detected = bool(contact.detected)
+            if contact.point is not None:
+                if contact.link is None:
+                    raise InputError("a contact point needs the link it is on (link is None)")
+                fid = self.robot.frame_id(contact.link)
+                p = _vec3("point", contact.point)
+                tp = t if contact.t_point is None else float(contact.t_point)
+                if not math.isfinite(tp):
+                    raise InputError(f"t_point must be finite, got {contact.t_point}")
+                if (
+                    t - tp <= cfg.point_timeout
+                    and tp >= self._pt_time - 1e-12
+                    and model.frames[fid].parentJoint > 0  # a point on the fixed base cannot move
+                ):
+                    M = data.oMf[fid]
+                    self._pt_local[:] = M.rotation.T @ (p - M.translation)
+                    self._pt_fid, self._pt_time = fid, tp
+        need = detected or f_norm > cfg.f_relax
+        if need:
+            if self._need_since is None:
+                self._need_since = t
+            self._over_since = None
+        else:
+            self._need_since = None
+            if self._over_since is None:
+                self._over_since = t
+        point_ok = self._pt_fid >= 0 and t - self._pt_time <= cfg.point_timeout
+        vision_failed = (
+            need
+            and not point_ok
+            and self._need_since is not None
+            and t - self._need_since > cfg.point_timeout
+        )
+
+        # state machine (eq. 13 + safe stop)
+        st = self.state
+        if st is ControlState.IDLE:
+            if need and self.q_cd is None:
+                self.q_cd = q.copy()  # contact onset t_c
+                self._onset_fk = False
+            elif not need:
+                self.q_cd = None
+                self._onset_fk = False
+            if vision_failed:
+                self._enter_safe_stop()
+            elif point_ok and f_norm > cfg.f_abort:
+                self._enter_abort(q)
+            elif point_ok and f_norm > cfg.f_relax:
+                self.state = ControlState.RELAX
+        elif st is ControlState.RELAX:
+            if vision_failed:
+                self._enter_safe_stop()
+            elif f_norm > cfg.f_abort and point_ok:
+                self._enter_abort(q)
+            elif f_norm <= cfg.f_relax:
+                self.state = ControlState.IDLE
+                if not need:
+                    self.q_cd = None
+                    self._onset_fk = False
+        elif st is ControlState.ABORT:
+            if vision_failed:
+                self._enter_safe_stop()
+            else:
+                self._point_world(self._anchor_fid, self._anchor_local, data, self._xc)
+                np.subtract(self.x_cd, self._xc, out=self._e_adm)
+                e2 = float(self._e_adm.dot(self._e_adm))
+                if f_norm <= self._f_release and e2 <= cfg.admittance_tolerance**2:
+                    if self._recovered_since is None:
+                        self._recovered_since = t
+                    if t - self._recovered_since >= cfg.release_dwell - 1e-9:
+                        self._resume(t)
+                else:
+                    self._recovered_since = None
+        else:  # SAFE_STOP
+            if not need:
+                assert self._over_since is not None
+                if t - self._over_since >= cfg.release_dwell - 1e-9:
+                    self._resume(t)
+            elif point_ok:
+                self._enter_abort(q)
+
+        self._desired(t)
+        xd, vd = self._xd, self._vd
+        st = self.state
+        a, b, wn = self._a, self._b, self._wn
+        lam = cfg.forgetting
+
+        if st is ControlState.IDLE or st is ControlState.RELAX:
+            Jp = self.task_pinv.compute(J, out=self._Jp)
+            P = self._projector(Jp, J, self._P)
+            # u = xd_dot + K_p (x_d - x)   (eq. 11)
+            u = self._u
+            np.subtract(xd, x, out=u)
+            u *= self.k_p
+            u += vd
+            np.matmul(Jp, u, out=a)
+            # q0_dot = K_0 (q_d - q) [+ J_c# K_f F in relax]   (eq. 12), + lambda dq_prev (eq. 15)
+            assert self.q_d is not None  # set at the first step
+            np.subtract(self.q_d, q, out=wn)
+            wn *= self.k_0
+            if st is ControlState.RELAX:
+                self._point_world(self._pt_fid, self._pt_local, data, self._xc)
+                Jc = self._contact_jacobian(self._pt_fid, self._xc)
+                Jcp = self.contact_pinv.compute(Jc, out=self._Jcp)
+                np.multiply(self.k_f, f, out=self._w3)
+                wn += Jcp @ self._w3
+                self._onset_kinematics()
+                if self._onset_fk:
+                    self._point_world(self._pt_fid, self._pt_local, self._data_cd, self._xcd)
+                    np.subtract(self._xcd, self._xc, out=self._e_adm)
+            else:
+                self._e_adm[:] = 0.0
+            wn += lam * self._dq_prev
+            np.matmul(P, wn, out=b)
+        elif st is ControlState.ABORT:
+            xc = self._xc
+            self._point_world(self._anchor_fid, self._anchor_local, data, xc)
+            Jc = self._contact_jacobian(self._anchor_fid, xc)
+            Jcp = self.contact_pinv.compute(Jc, out=self._Jcp)
+            Pc = self._projector(Jcp, Jc, self._Pc)
+            e = self._e_adm
+            np.subtract(self.x_cd, xc, out=e)
+            # F_a = F + K_e (x_c,d - x_c),  xc_dot = K_a F_a   (eq. 6)
+            xcd = self._w3
+            np.multiply(self.k_e, e, out=xcd)
+            xcd += f
+            xcd *= self.k_a
+            speed = math.sqrt(float(xcd.dot(xcd)))
+            if speed > cfg.max_contact_speed:
+                xcd *= cfg.max_contact_speed / speed
+            np.matmul(Jcp, xcd, out=a)  # eq. 7
+            assert self.q_cd is not None
+            np.subtract(self.q_cd, q, out=wn)
+            wn *= self.k_n
+            wn += lam * self._dq_prev  # eq. 15 with P_c
+            np.matmul(Pc, wn, out=b)
+        else:  # SAFE_STOP: linear ramp of the last command to zero in N_s periods
+            self._e_adm[:] = 0.0
+            if self._stop_h < cfg.n_s:
+                self._stop_h += 1
+            np.multiply(self._stop_from, 1.0 - self._stop_h / cfg.n_s, out=a)
+            b[:] = 0.0
+
+        if self._blend_h < self._blend_n:  # eq. 14 (and the resume blend)
+            self._blend_h += 1
+            alpha = self._blend_h / self._blend_n
+            a *= alpha
+            a += (1.0 - alpha) * self._blend_from
+            b *= alpha
+
+        dq = self.limiter.apply(q, a, b, self._dq)
+        self._dq_prev[:] = dq
+        diff = self._u
+        np.subtract(xd, x, out=diff)
+        return ControlOutput(
+            dq.copy(),
+            self.state,
+            x.copy(),
+            xd.copy(),
+            self._e_adm.copy(),
+            math.sqrt(float(diff.dot(diff))),
+        )

@@ -1,0 +1,110 @@
+"""JointLimiter: keep a joint-velocity command inside the velocity and position limits.
+
+The command arrives as two parts, ``dq = a + b``: ``a`` the primary part (the end-effector task
+``J# u``, or in abort the admittance ``J_c# xc_dot``) and ``b`` the secondary, null-space part.
+Per joint the admissible interval ``[lo, hi]`` is the intersection of
+
+- the velocity limit: ``|dq_i| <= velocity_margin * dq_max_i``;
+- the position-limit guard: with ``d`` the distance to the limit shrunk by ``limit_margin``, the
+  joint may approach at most ``min(sqrt(2 a_max d), d / T_c)``, i.e. it can always brake with
+  ``limit_deceleration`` before the margin and never crosses it within one period; past the margin
+  (``d < 0``) it is driven back at ``d / T_c``.
+
+Resolution (a simple task-priority saturation, documented in SPEC terms as "scaling of the whole
+dq"):
+1. if ``a + b`` is admissible it is returned unchanged (the common case, no cost);
+2. else the secondary part is scaled by the largest ``s`` in [0, 1] that makes ``a + s b``
+   admissible, so the task keeps its speed and the self-motion gives way first;
+3. if ``a`` alone is not admissible, ``a`` is scaled as a whole (direction kept: the end effector
+   slows down along its path instead of leaving it) and ``b`` dropped;
+4. a final per-joint clip enforces the interval in every case (only active when a joint is past
+   its position margin, where the limit takes precedence over the task).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coexist.robot.model import RobotModel
+
+
+class JointLimiter:
+    """Velocity-limit scaling and position-limit guard for one robot.
+
+    Args:
+        robot: gives ``q_min``, ``q_max`` [rad] and ``dq_max`` [rad/s].
+        control_period: ``T_c`` [s].
+        velocity_margin: fraction of ``dq_max`` allowed.
+        limit_margin: distance kept from the position limits [rad].
+        limit_deceleration: braking deceleration assumed by the guard [rad/s^2].
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        control_period: float,
+        velocity_margin: float = 0.95,
+        limit_margin: float = 0.05,
+        limit_deceleration: float = 10.0,
+    ) -> None:
+        n = robot.n
+        self.v_max = velocity_margin * robot.dq_max
+        self._v_min = -self.v_max
+        self.q_hi = robot.q_max - limit_margin
+        self.q_lo = robot.q_min + limit_margin
+        self.T = float(control_period)
+        self.two_a = 2.0 * float(limit_deceleration)
+        self.lo = np.empty(n)
+        self.hi = np.empty(n)
+        self._d = np.empty(n)
+        self._s = np.empty(n)
+        #: scale applied to the secondary / primary part at the last call (1.0 = untouched)
+        self.scale_secondary = 1.0
+        self.scale_primary = 1.0
+
+    def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Admissible joint velocity interval ``(lo, hi)`` at ``q`` [rad/s] (internal buffers)."""
+        d, s, lo, hi = self._d, self._s, self.lo, self.hi
+        np.subtract(self.q_hi, q, out=d)
+        np.maximum(d, 0.0, out=s)
+        np.multiply(s, self.two_a, out=s)
+        np.sqrt(s, out=s)
+        np.divide(d, self.T, out=hi)
+        np.minimum(hi, s, out=hi)
+        np.subtract(q, self.q_lo, out=d)
+        np.maximum(d, 0.0, out=s)
+        np.multiply(s, self.two_a, out=s)
+        np.sqrt(s, out=s)
+        np.divide(d, self.T, out=lo)
+        np.minimum(lo, s, out=lo)
+        np.negative(lo, out=lo)
+        np.minimum(hi, self.v_max, out=hi)
+        np.maximum(hi, self._v_min, out=hi)
+        np.minimum(lo, self.v_max, out=lo)
+        np.maximum(lo, self._v_min, out=lo)
+        return lo, hi
+
+    def apply(self, q: np.ndarray, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The admissible command from primary ``a``, secondary ``b`` [rad/s], into ``out``."""
+        lo, hi = self.bounds(q)
+        np.add(a, b, out=out)
+        self.scale_primary = self.scale_secondary = 1.0
+        if (out >= lo).all() and (out <= hi).all():
+            return out
+        with np.errstate(divide="ignore", invalid="ignore"):
+            interior = (lo <= 0.0) & (hi >= 0.0)
+            if ((a < lo) | (a > hi))[interior].any():
+                # scale the primary part as a whole; the null space gets no room
+                lim = np.where(a > 0.0, hi / a, np.where(a < 0.0, lo / a, np.inf))
+                s_a = float(np.clip(np.min(lim[interior]), 0.0, 1.0))
+                np.multiply(a, s_a, out=out)
+                self.scale_primary, self.scale_secondary = s_a, 0.0
+            else:
+                room = np.where(b > 0.0, (hi - a) / b, np.where(b < 0.0, (lo - a) / b, np.inf))
+                s_b = float(np.clip(np.min(room[interior]) if interior.any() else 0.0, 0.0, 1.0))
+                np.multiply(b, s_b, out=out)
+                out += a
+                self.scale_secondary = s_b
+        np.minimum(out, hi, out=out)
+        np.maximum(out, lo, out=out)
+        return out

@@ -1,0 +1,137 @@
+"""Metrics of a run against the simulator's ground truth (the keys of ``metrics.json``).
+
+Keys (stable; units in the names):
+- ``detection.delay_ms_median``: median over true contact events of (first detection - true
+  onset) [ms]; a true contact event is a stretch with ``|F_true| > contact_threshold_n`` lasting
+  at least 20 ms (gaps under 0.1 s merged).
+- ``detection.false_alarms``: detection onsets with no true contact within the preceding
+  0.1 s or during the detection.
+- ``detection.missed``: true contact events never detected while they last.
+- ``localization.error_m_median``, ``localization.error_m_p95``: distance between the estimated
+  and the true contact point [m] over ticks with a true contact and an estimated point.
+- ``localization.link_accuracy``: fraction of those ticks with the right link.
+- ``force.error_n_median``, ``force.rel_error_median``: ``|F_est - F_true|`` [N] and relative,
+  over ticks where the contact is detected, a point is estimated and ``|F_true| > 2 N``.
+- ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
+  those states [m] (idle: after the first second and away from a resume by 1 s).
+- ``states``: list of ``{t, state}`` at each change of controller state.
+- ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms];
+  ``timing.realtime_factor``: simulated / wall time.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from coexist.control.contact_controller import ControlState
+
+STATES = list(ControlState)
+
+
+def contact_events(
+    t: np.ndarray, active: np.ndarray, min_len_s: float = 0.02, merge_gap_s: float = 0.1
+) -> list[tuple[float, float]]:
+    """Intervals [s] where ``active`` (N,) bool holds, short gaps merged, short blips dropped."""
+    events: list[list[float]] = []
+    start = None
+    for k in range(len(t)):
+        if active[k] and start is None:
+            start = t[k]
+        if not active[k] and start is not None:
+            events.append([start, t[k]])
+            start = None
+    if start is not None:
+        events.append([start, t[-1]])
+    merged: list[list[float]] = []
+    for e in events:
+        if merged and e[0] - merged[-1][1] < merge_gap_s:
+            merged[-1][1] = e[1]
+        else:
+            merged.append(e)
+    return [(a, b) for a, b in merged if b - a >= min_len_s]
+
+
+def state_changes(t: np.ndarray, state: np.ndarray) -> list[dict[str, Any]]:
+    out = []
+    prev = None
+    for k in range(len(t)):
+        if state[k] != prev:
+            out.append({"t": round(float(t[k]), 3), "state": STATES[int(state[k])].value})
+            prev = state[k]
+    return out
+
+
+def compute_metrics(
+    log: dict[str, np.ndarray],
+    wall_s: float,
+    contact_ms: list[float],
+    control_ms: list[float],
+    contact_threshold_n: float = 1.0,
+) -> dict[str, Any]:
+    t = log["t"]
+    f_true = np.linalg.norm(log["force_true"], axis=1)
+    true_events = contact_events(t, f_true > contact_threshold_n)
+    det = log["detected"].astype(bool)
+    det_events = contact_events(t, det, min_len_s=0.0, merge_gap_s=0.0)
+    delays, missed = [], 0
+    for a, b in true_events:
+        on = np.flatnonzero(det & (t >= a - 0.1) & (t <= b))
+        if on.size == 0:
+            missed += 1
+            continue
+        delays.append(max(0.0, float(t[on[0]] - a)))
+    false_alarms = 0
+    for a, b in det_events:
+        window = (t >= a - 0.1) & (t <= b)
+        if not np.any(f_true[window] > 0.5 * contact_threshold_n):
+            false_alarms += 1
+    has_point = ~np.isnan(log["point_est"][:, 0])
+    in_contact = f_true > contact_threshold_n
+    sel = has_point & in_contact
+    loc_err = np.linalg.norm(log["point_est"][sel] - log["point_true"][sel], axis=1)
+    link_ok = log["link_est"][sel] == log["link_true"][sel]
+    fsel = det & has_point & (f_true > 2.0)
+    ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
+    frel = ferr / f_true[fsel]
+    state = log["state"]
+    idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
+    # idle ticks away from the start and from a return to idle (the resume blend)
+    settled = np.ones_like(det)
+    settled &= t > 1.0
+    for ch in state_changes(t, state):
+        if ch["state"] == ControlState.IDLE.value:
+            settled &= ~((t >= ch["t"]) & (t < ch["t"] + 1.0))
+    idle = (state == idle_code) & settled
+    relax = state == relax_code
+    te = log["task_error"]
+
+    def med(x: Any) -> float | None:
+        return float(np.median(x)) if len(x) else None
+
+    def mx(x: Any) -> float | None:
+        return float(np.max(x)) if len(x) else None
+
+    duration = float(t[-1] - t[0] + (t[1] - t[0] if len(t) > 1 else 0.0))
+    return {
+        "detection.delay_ms_median": None if not delays else 1e3 * float(np.median(delays)),
+        "detection.false_alarms": false_alarms,
+        "detection.missed": missed,
+        "detection.true_events": len(true_events),
+        "localization.error_m_median": med(loc_err),
+        "localization.error_m_p95": float(np.percentile(loc_err, 95)) if loc_err.size else None,
+        "localization.link_accuracy": float(link_ok.mean()) if link_ok.size else None,
+        "localization.samples": int(sel.sum()),
+        "force.error_n_median": med(ferr),
+        "force.rel_error_median": med(frel),
+        "force.samples": int(fsel.sum()),
+        "task.error_m_max_idle": mx(te[idle]),
+        "task.error_m_max_relax": mx(te[relax]),
+        "states": state_changes(t, state),
+        "timing.contact_ms_median": med(contact_ms),
+        "timing.control_ms_median": med(control_ms),
+        "timing.realtime_factor": duration / wall_s if wall_s > 0 else None,
+        "timing.wall_s": wall_s,
+        "duration_s": duration,
+    }

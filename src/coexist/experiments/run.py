@@ -1,0 +1,45 @@
+"""``coexist run``: simulate a scenario and write metrics, the log, Fig. 5 and snapshots."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coexist.experiments.metrics import compute_metrics
+from coexist.experiments.plots import plot_fig5, plot_snapshots
+from coexist.experiments.runner import RunResult, make_cameras, run_scenario
+from coexist.sim.scenario import Scenario, load_scenario
+
+
+def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
+    out.mkdir(parents=True, exist_ok=True)
+    metrics = compute_metrics(res.log, res.wall_s, res.contact_ms, res.control_ms)
+    metrics["scenario"] = res.scenario.name
+    metrics["seed"] = res.scenario.seed
+    metrics["thresholds_nm"] = res.thresholds.tolist()
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    log = dict(res.log)
+    log["link_names"] = np.array(res.link_names)
+    log["state_names"] = np.array(["idle", "relax", "abort", "safe_stop"])
+    np.savez_compressed(out / "log.npz", **log)
+    plot_fig5(res.log, out / "fig5.png", f"{res.scenario.name} (seed {res.scenario.seed})")
+    plot_snapshots(res.snapshots, make_cameras(res.scenario)[0], out / "snapshots.png")
+    return metrics
+
+
+def run(
+    scenario: str | Path | Scenario,
+    out: str | Path,
+    seed: int | None = None,
+    duration: float | None = None,
+    progress: bool | None = None,
+) -> dict[str, Any]:
+    """Load, simulate and write a scenario; returns the metrics."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    if seed is not None:
+        sc = sc.with_(seed=seed)
+    res = run_scenario(sc, duration=duration, progress=progress)
+    return write_outputs(res, Path(out))

@@ -1,0 +1,376 @@
+"""The multi-rate runner: the whole system in the simulated world, deterministic for a seed.
+
+Rates (paper Sec. V): physics 1 kHz; observer, force estimation and control 200 Hz; depth frames
+at the camera rate (Kinect V2: 30 Hz), each filtered at the joint configuration of its own
+timestamp (joint history); contact point estimation at ``localization.rate_hz`` (>= 170 Hz),
+re-rendering the virtual robot at the current ``q`` against the last filtered frame.
+
+Everything runs in one process and in simulated time, so results do not depend on the host's
+speed; wall-clock timings of each stage are measured and reported alongside.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from coexist.control.contact_controller import ContactController, ContactInput, ControlState
+from coexist.control.controller_config import ControllerConfig
+from coexist.control.inverse_kinematics import position_ik
+from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoints
+from coexist.depth.camera import KINECT_V2, Camera, look_at
+from coexist.depth.filter import RobotFilter
+from coexist.depth.localizer import ContactLocalizer
+from coexist.depth.sync import JointHistory
+from coexist.errors import CoexistError, ConfigError
+from coexist.observer import CollisionDetector, MomentumObserver, estimate_force
+from coexist.robot import RobotModel, load_description
+from coexist.robot.description import RobotDescription
+from coexist.robot.mismatch import scale_link_masses
+from coexist.sim.noise import JointNoise
+from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
+from coexist.sim.scenario import Scenario
+from coexist.sim.sensors import KinectNoise, SimulatedKinect
+from coexist.sim.world import World, WorldConfig
+
+STATE_CODES = {s: i for i, s in enumerate(ControlState)}
+
+
+def make_trajectory(sc: Scenario) -> Trajectory:
+    task = sc.task
+    if task.type == "hexagon":
+        return Hexagon(task.center, task.radius, task.speed)
+    if task.type == "waypoints":
+        return Waypoints(task.points, task.speed, closed=task.closed)
+    return PointToPoint(task.points[0], task.points[-1], task.duration)
+
+
+def make_cameras(sc: Scenario) -> list[Camera]:
+    cams = []
+    for c in sc.cameras:
+        intr = KINECT_V2 if c.width is None else KINECT_V2.scaled(c.width, int(c.height or 0))
+        cams.append(Camera(intr, look_at(c.eye, c.target), c.name))
+    return cams
+
+
+def make_pushers(sc: Scenario, model: RobotModel) -> list[LinkPusher]:
+    pushers = []
+    for i, p in enumerate(sc.pushers):
+        for j, push in enumerate(p.pushes):
+            if push.link not in model.link_names:
+                raise ConfigError(
+                    f"pushers[{i}].pushes[{j}].link: unknown link {push.link!r}; "
+                    f"available links: {', '.join(model.link_names)}"
+                )
+        spec = PusherSpec(
+            p.name,
+            p.shape,
+            p.size,
+            (Waypoint(0.0, p.park),),
+            axis=p.axis,
+            mass=p.mass,
+            stiffness=p.stiffness,
+            damping=p.damping,
+            max_force=p.max_force,
+            friction=p.friction,
+            contact_timeconst=p.contact_timeconst,
+        )
+        pushers.append(LinkPusher(spec, np.array(p.park), p.pushes))
+    return pushers
+
+
+def start_posture(sc: Scenario, model: RobotModel, traj: Trajectory) -> np.ndarray:
+    if sc.robot.q0 is not None:
+        return model.check_q(np.array(sc.robot.q0), "robot.q0")
+    guess = sc.robot.q_guess
+    if guess is None:
+        # elbow up, arm reaching towards -x (the task side), within the limits
+        base = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])[: model.n]
+        guess = tuple(np.clip(base, model.q_min + 0.05, model.q_max - 0.05))
+    return position_ik(model, traj.position(0.0), np.array(guess))
+
+
+class Progress:
+    """A small progress bar on stderr (no dependency), quiet when not a terminal."""
+
+    def __init__(self, total: float, label: str, enabled: bool | None = None) -> None:
+        self.total, self.label = total, label
+        self.enabled = sys.stderr.isatty() if enabled is None else enabled
+        self._last = -1
+
+    def update(self, t: float, extra: str = "") -> None:
+        if not self.enabled:
+            return
+        pct = int(100 * t / self.total)
+        if pct != self._last:
+            self._last = pct
+            bar = "#" * (pct // 4) + "." * (25 - pct // 4)
+            sys.stderr.write(f"\r{self.label} [{bar}] {pct:3d}% t={t:6.2f} s {extra:20s}")
+            sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.enabled:
+            sys.stderr.write("\n")
+
+
+@dataclass
+class RunLog:
+    """Every signal of a run, one row per control tick (200 Hz). Arrays after :meth:`arrays`."""
+
+    rows: dict[str, list[Any]] = field(default_factory=dict)
+
+    def add(self, **values: Any) -> None:
+        for k, v in values.items():
+            self.rows.setdefault(k, []).append(v)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self.rows.items()}
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    log: dict[str, np.ndarray]
+    thresholds: np.ndarray
+    wall_s: float
+    contact_ms: list[float]
+    control_ms: list[float]
+    snapshots: list[dict[str, Any]]
+    link_names: tuple[str, ...]
+
+
+def calibrate_thresholds(
+    sc: Scenario, desc: RobotDescription, world_desc: RobotDescription, q0: np.ndarray
+) -> np.ndarray:
+    """Run the task contact-free for ``observer.calibration_s`` and set thresholds from it."""
+    oc = sc.observer
+    if oc.thresholds is not None:
+        return np.array(oc.thresholds, dtype=float)
+    with World(world_desc, WorldConfig(), cameras=[], q0=q0) as world:
+        model = RobotModel(desc, base_pose=world.robot.base_pose)
+        ctrl = ContactController(model, make_trajectory(sc), _controller_config(sc))
+        obs = MomentumObserver(model, oc.gain, torque_sampling="mean")
+        nz = _joint_noise(sc).sampler(model.n, sc.seed + 1000)
+        dt = world.config.fri.control_period_s
+        zero = ContactInput(np.zeros(3), None, None, False, None)
+        rmax = np.zeros(model.n)
+        for k in range(int(round(oc.calibration_s / dt))):
+            world.step_control_period()
+            s = nz(world.joint_state())
+            r = obs.step(s.q, s.dq, s.tau, dt)
+            if k * dt > 0.2:  # past the start-up transient
+                np.maximum(rmax, np.abs(r), out=rmax)
+            world.command_velocity(ctrl.step(s.t, s.q, zero).dq)
+    return oc.margin * rmax + oc.floor
+
+
+def _joint_noise(sc: Scenario) -> JointNoise:
+    n = sc.noise
+    return JointNoise(n.q_std, n.dq_std, n.tau_std, n.tau_bias)
+
+
+def _controller_config(sc: Scenario) -> ControllerConfig:
+    try:
+        return ControllerConfig(**sc.controller)
+    except CoexistError as exc:
+        raise ConfigError(f"controller: {exc}") from exc
+
+
+def run_scenario(
+    sc: Scenario,
+    duration: float | None = None,
+    progress: bool | None = None,
+    snapshot_times: tuple[float, ...] | None = None,
+) -> RunResult:
+    """Simulate ``sc`` (optionally shortened to ``duration`` [s]) and log every signal."""
+    duration = sc.duration if duration is None else float(duration)
+    desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
+    world_desc = (
+        scale_link_masses(desc, spread=sc.mass_spread, seed=sc.seed) if sc.mass_spread else desc
+    )
+    nominal = RobotModel(desc)
+    traj = make_trajectory(sc)
+    q0 = start_posture(sc, nominal, traj)
+    thresholds = calibrate_thresholds(sc, desc, world_desc, q0)
+
+    cams = make_cameras(sc)
+    probe = RobotModel(desc)
+    pushers = make_pushers(sc, probe)
+
+    def build(spec: Any) -> None:
+        for p in pushers:
+            p.build(spec)
+
+    world = World(world_desc, WorldConfig(), cameras=cams, build_extra=build, q0=q0)
+    try:
+        for p in pushers:
+            p.attach(world)
+        model = RobotModel(desc, base_pose=world.robot.base_pose)
+        dt = world.config.fri.control_period_s
+        history = JointHistory(model.n, capacity=64)
+        knoise = KinectNoise() if sc.noise.depth else KinectNoise.off()
+        kinects = [
+            SimulatedKinect(world, c.name, rate_hz=cc.rate_hz, noise=knoise, seed=sc.seed + i)
+            for i, (c, cc) in enumerate(zip(cams, sc.cameras, strict=True))
+        ]
+        lc = sc.localization
+        backgrounds = [k.background() for k in kinects] if lc.background else []
+        backend = None if lc.backend == "auto" else lc.backend
+        localizer = ContactLocalizer(
+            model,
+            candidate_links=sc.robot.contact_links,
+            padding=lc.padding,
+            rho=lc.rho,
+            backend=backend,
+            history=history,
+            robot_filter=RobotFilter(backend, backgrounds=backgrounds),
+        )
+        obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
+        det = CollisionDetector(thresholds)
+        ctrl = ContactController(model, traj, _controller_config(sc))
+        nz = _joint_noise(sc).sampler(model.n, sc.seed)
+        loc_period = 1.0 / lc.rate_hz
+        next_loc = 0.0
+        log = RunLog()
+        contact_ms: list[float] = []
+        control_ms: list[float] = []
+        snaps = _Snapshots(world, cams[0], snapshot_times)
+        last_point: Any = None
+        last_point_t: float | None = None
+        bar = Progress(duration, sc.name, progress)
+        t_wall = time.perf_counter()
+        state_prev = None
+        s = nz(world.joint_state())
+        history.append(s.t, s.q)
+        for _k in range(int(round(duration / dt))):
+            world.step_control_period()
+            s = nz(world.joint_state())
+            history.append(s.t, s.q)
+            for kin in kinects:
+                frame = kin.poll()
+                if frame is not None:
+                    localizer.filter(frame)
+            r = obs.step(s.q, s.dq, s.tau, dt)
+            d = det.step(r, dt)
+            loc = None
+            if s.t + 1e-9 >= next_loc and localizer.filtered_frames:
+                next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
+                loc = localizer.update(s.q)
+                contact_ms.append(loc.timings.total * 1e3)
+                if loc.contact is not None:
+                    last_point, last_point_t = loc.contact, s.t
+            point = last_point
+            if point is not None and last_point_t is not None and s.t - last_point_t > 0.05:
+                point = None  # a stale point is no point (the controller's timeout decides)
+            force = np.zeros(3)
+            if d.detected and point is not None:
+                Jc = model.contact_jacobian(s.q, point.link, point.position)
+                force = estimate_force(Jc, r).force
+            cin = ContactInput(
+                force,
+                point.link if (d.detected and point is not None) else None,
+                point.position if (d.detected and point is not None) else None,
+                d.detected,
+                last_point_t,
+            )
+            t0 = time.perf_counter()
+            out = ctrl.step(s.t, s.q, cin)
+            control_ms.append((time.perf_counter() - t0) * 1e3)
+            world.command_velocity(out.dq)
+            truth = world.contacts()
+            f_true = np.sum([c.force for c in truth], axis=0) if truth else np.zeros(3)
+            if truth:
+                w = np.array([np.linalg.norm(c.force) for c in truth]) + 1e-12
+                p_true = (
+                    np.sum([wi * c.position for wi, c in zip(w, truth, strict=True)], 0) / w.sum()
+                )
+                by_link: dict[str, float] = {}
+                for c, wi in zip(truth, w, strict=True):
+                    by_link[c.link] = by_link.get(c.link, 0.0) + wi
+                link_true = max(by_link, key=by_link.__getitem__)
+            else:
+                p_true, link_true = np.full(3, np.nan), ""
+            log.add(
+                t=s.t,
+                q=s.q,
+                dq=s.dq,
+                dq_cmd=out.dq,
+                tau=s.tau,
+                r=r.copy(),
+                cd=d.ratio,
+                detected=d.detected,
+                force_est=force,
+                force_true=f_true,
+                point_est=point.position if point is not None else np.full(3, np.nan),
+                link_est=point.link if point is not None else "",
+                point_true=p_true,
+                link_true=link_true,
+                state=STATE_CODES[out.state],
+                x=out.x,
+                x_d=out.x_d,
+                admittance_error=out.admittance_error,
+                task_error=out.task_error,
+                min_distance=loc.min_distance if loc is not None else np.nan,
+            )
+            if out.state != state_prev:
+                snaps.on_state(s.t, out.state)
+                state_prev = out.state
+            snaps.maybe(s.t, point, force, out.state)
+            bar.update(s.t, out.state.value)
+        wall = time.perf_counter() - t_wall
+        bar.close()
+        for kin in kinects:
+            kin.close()
+        return RunResult(
+            sc,
+            log.arrays(),
+            thresholds,
+            wall,
+            contact_ms,
+            control_ms,
+            snaps.taken,
+            model.link_names,
+        )
+    finally:
+        world.close()
+
+
+class _Snapshots:
+    """RGB views of the camera at chosen moments, with the contact point and force to draw."""
+
+    def __init__(self, world: World, cam: Camera, times: tuple[float, ...] | None) -> None:
+        self.world, self.cam = world, cam
+        self.times = list(times) if times is not None else None
+        self.pending: list[float] = []
+        self.taken: list[dict[str, Any]] = []
+        self._renderer: Any = None
+
+    def on_state(self, t: float, state: ControlState) -> None:
+        if self.times is None and state != ControlState.IDLE and len(self.taken) < 12:
+            self.pending.append(t + 0.4)  # a moment into the new state
+
+    def maybe(self, t: float, point: Any, force: np.ndarray, state: ControlState) -> None:
+        due = self.times if self.times is not None else self.pending
+        if not due or t + 1e-9 < due[0]:
+            return
+        due.pop(0)
+        from coexist.sim.render import Renderer
+
+        if self._renderer is None:
+            k = self.cam.intrinsics
+            self._renderer = Renderer(self.world.model, k.width, k.height)
+        rgb = self._renderer.rgb(self.world.data, self.cam.name)
+        self.taken.append(
+            {
+                "t": t,
+                "rgb": rgb,
+                "state": state.value,
+                "point": None if point is None else point.position.copy(),
+                "link": None if point is None else point.link,
+                "force": force.copy(),
+            }
+        )

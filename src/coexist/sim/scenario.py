@@ -1,0 +1,335 @@
+"""Scenario files (TOML): robot, cameras, task, noise, model mismatch, controller, obstacles.
+
+A scenario says everything a simulated run needs; :func:`load_scenario` validates it and names
+the bad key in every error (``pushers[1].pushes[0].link: unknown link 'link9' ...``). The format
+is documented in ``docs/scenarios.md`` and by the built-in scenarios in
+``coexist/experiments/scenarios/``. All values are SI: [m], [s], [N], [rad].
+
+Pushers (a person's hand and forearm, a box) are compliant: each push moves the pusher's
+spring target from a stand-off point through the link point to ``depth`` past it, along
+``direction``; the force arises from the contact, capped at ``max_force`` (optionally ramping
+to ``max_force_end``). The link point is taken on the moving robot when the push starts.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from coexist.errors import ConfigError
+
+
+def _fields(cls: type) -> dict[str, dataclasses.Field[Any]]:
+    return {f.name: f for f in dataclasses.fields(cls)}
+
+
+def _convert(value: Any, tp: Any, where: str) -> Any:
+    """Check and convert a TOML value to the annotated type ``tp``."""
+    origin = typing.get_origin(tp)
+    args = typing.get_args(tp)
+    if origin in (typing.Union, types.UnionType):
+        if value is None and type(None) in args:
+            return None
+        errors = []
+        for a in args:
+            if a is type(None):
+                continue
+            try:
+                return _convert(value, a, where)
+            except ConfigError as exc:
+                errors.append(str(exc))
+        raise ConfigError(errors[0] if errors else f"{where}: bad value {value!r}")
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, got {value!r}")
+        return _build(tp, value, where)  # type: ignore[arg-type]
+    if origin is tuple:
+        if not isinstance(value, list | tuple):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            return tuple(_convert(v, args[0], f"{where}[{i}]") for i, v in enumerate(value))
+        if len(value) != len(args):
+            raise ConfigError(f"{where}: expected {len(args)} values, got {len(value)}: {value}")
+        return tuple(
+            _convert(v, a, f"{where}[{i}]")
+            for i, (v, a) in enumerate(zip(value, args, strict=True))
+        )
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, got {value!r}")
+        return dict(value)
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            raise ConfigError(f"{where}: expected a number, got {value!r}")
+        return float(value)
+    if tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+        return value
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+        return value
+    return value
+
+
+def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+    fields = _fields(cls)
+    unknown = [k for k in data if k not in fields]
+    if unknown:
+        raise ConfigError(
+            f"{where + '.' if where else ''}{unknown[0]}: unknown key; valid keys here: "
+            f"{', '.join(fields)}"
+        )
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for name in fields:
+        if name in data:
+            kwargs[name] = _convert(
+                data[name], hints[name], f"{where + '.' if where else ''}{name}"
+            )
+    try:
+        return cls(**kwargs)
+    except TypeError as exc:
+        missing = [
+            n
+            for n, f in fields.items()
+            if n not in data
+            and f.default is dataclasses.MISSING
+            and f.default_factory is dataclasses.MISSING
+        ]
+        raise ConfigError(
+            f"{where or 'scenario'}: missing required key(s) {', '.join(missing)}"
+        ) from exc
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """``[robot]``: which arm and where it starts."""
+
+    name: str = "lwr4p"  # built-in name or URDF path
+    q0: tuple[float, ...] | None = None  # start posture [rad]; default: IK to the task start
+    q_guess: tuple[float, ...] | None = None  # posture the IK starts from (elbow up, etc.)
+    package_dirs: tuple[str, ...] = ()
+    contact_links: tuple[str, ...] | None = None  # links reported in contact
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """``[[cameras]]``: a depth camera looking at the scene."""
+
+    name: str = "kinect"
+    preset: str = "kinect_v2"
+    eye: tuple[float, float, float] = (2.2, 0.0, 0.9)  # position [m]
+    target: tuple[float, float, float] = (-0.2, 0.0, 0.55)  # point looked at [m]
+    width: int | None = None  # override the preset's resolution [px]
+    height: int | None = None
+    rate_hz: float = 30.0
+
+
+@dataclass(frozen=True)
+class TaskConfig:
+    """``[task]``: the end-effector path (``hexagon``, ``waypoints``, ``point_to_point``)."""
+
+    type: str = "hexagon"
+    center: tuple[float, float, float] = (-0.55, 0.0, 0.5)  # hexagon centre [m]
+    radius: float = 0.15  # hexagon circumradius [m]
+    speed: float = 0.2  # [m/s]
+    points: tuple[tuple[float, float, float], ...] = ()  # waypoints / [start, goal] [m]
+    duration: float = 5.0  # point_to_point duration [s]
+    closed: bool = False  # waypoints loop
+
+
+@dataclass(frozen=True)
+class NoiseConfig:
+    """``[noise]``: sensor noise (joint sensors and depth camera)."""
+
+    q_std: float = 2e-5  # [rad]
+    dq_std: float = 1e-3  # [rad/s]
+    tau_std: float = 0.05  # [Nm]
+    tau_bias: float = 0.0  # [Nm]
+    depth: bool = True  # Kinect noise model on the depth frames
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """``[observer]``: momentum observer gains and detection thresholds."""
+
+    gain: float = 50.0  # K_I [1/s]
+    thresholds: tuple[float, ...] | None = None  # r_low [Nm]; None: calibrate first
+    calibration_s: float = 6.0  # contact-free run of the task used to calibrate [s]
+    margin: float = 2.0  # r_low = margin * max |r| + floor on that run
+    floor: float = 0.1  # [Nm]
+
+
+@dataclass(frozen=True)
+class LocalizationConfig:
+    """``[localization]``: depth-space contact localisation."""
+
+    rate_hz: float = 200.0  # contact point estimation rate (paper: about 170 Hz)
+    rho: float = 0.10  # surveillance cube half-size [m]
+    padding: float = 0.03  # enlargement of the virtual robot [m]
+    backend: str = "auto"
+    background: bool = True  # model the empty scene so table/walls are not obstacles
+
+
+@dataclass(frozen=True)
+class PushConfig:
+    """``[[pushers.pushes]]``: one push of a pusher on a robot link."""
+
+    link: str
+    start: float  # leaves its parking place [s]
+    contact: float  # reaches the link surface about then [s]
+    release: float  # starts pulling back [s]
+    end: float | None = None  # back at the parking place [s] (default release + 1)
+    point: tuple[float, float, float] = (0.0, 0.0, 0.1)  # on the link, link frame [m]
+    direction: tuple[float, float, float] = (0.0, 1.0, 0.0)  # push direction, world
+    depth: float = 0.08  # how far past the link point the target goes [m]
+    max_force: float | None = None  # force cap during this push [N]
+    max_force_end: float | None = None  # cap at release (linear ramp from max_force) [N]
+    follow: bool = False  # keep tracking the link point while pushing
+
+
+@dataclass(frozen=True)
+class PusherConfig:
+    """``[[pushers]]``: a scripted compliant obstacle."""
+
+    name: str
+    shape: str = "capsule"  # sphere | capsule | box
+    size: tuple[float, ...] = (0.04, 0.08)  # sphere (r), capsule (r, half-length), box (half-ext)
+    axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
+    park: tuple[float, float, float] = (-0.6, 0.9, 0.3)  # where it waits [m]
+    mass: float = 1.0  # [kg]
+    stiffness: float = 400.0  # [N/m]
+    damping: float = 40.0  # [N s/m]
+    max_force: float = 30.0  # [N]
+    friction: float = 0.3
+    contact_timeconst: float = 0.03  # softness of the pusher's surface [s]
+    kind: str = "hand"  # hand | box | object (labels in plots)
+    pushes: tuple[PushConfig, ...] = ()
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A whole simulated experiment. See the module docstring and docs/scenarios.md."""
+
+    name: str = "unnamed"
+    description: str = ""
+    duration: float = 20.0  # [s]
+    seed: int = 0
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    cameras: tuple[CameraConfig, ...] = (CameraConfig(),)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    noise: NoiseConfig = field(default_factory=NoiseConfig)
+    mass_spread: float = 0.0  # model mismatch: world link masses x (1 + U(-s, s))
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+    controller: dict[str, Any] = field(default_factory=dict)  # ControllerConfig fields
+    pushers: tuple[PusherConfig, ...] = ()
+    source: str = ""
+
+    def with_(self, **changes: Any) -> Scenario:
+        return dataclasses.replace(self, **changes)
+
+
+TASK_TYPES = ("hexagon", "waypoints", "point_to_point")
+SHAPES = ("sphere", "capsule", "box")
+
+
+def _validate(sc: Scenario) -> None:
+    if not sc.duration > 0:
+        raise ConfigError(f"duration: must be > 0 [s], got {sc.duration}")
+    if sc.task.type not in TASK_TYPES:
+        raise ConfigError(f"task.type: {sc.task.type!r} unknown; choose from {TASK_TYPES}")
+    if sc.task.type != "hexagon" and len(sc.task.points) < 2:
+        raise ConfigError(f"task.points: a {sc.task.type} task needs at least 2 points")
+    names = [c.name for c in sc.cameras]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"cameras: names must be unique, got {names}")
+    if not sc.cameras:
+        raise ConfigError("cameras: at least one camera is needed for contact localisation")
+    for i, c in enumerate(sc.cameras):
+        if c.preset != "kinect_v2":
+            raise ConfigError(f"cameras[{i}].preset: {c.preset!r} unknown; choose from kinect_v2")
+        if (c.width is None) != (c.height is None):
+            raise ConfigError(f"cameras[{i}]: give both width and height, or neither")
+        if not c.rate_hz > 0:
+            raise ConfigError(f"cameras[{i}].rate_hz: must be > 0, got {c.rate_hz}")
+    if not 0 <= sc.mass_spread < 0.5:
+        raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
+    if not sc.localization.rate_hz > 0:
+        raise ConfigError("localization.rate_hz: must be > 0")
+    from coexist.control.controller_config import ControllerConfig
+
+    valid = {f.name for f in dataclasses.fields(ControllerConfig)}
+    for key in sc.controller:
+        if key not in valid:
+            raise ConfigError(
+                f"controller.{key}: unknown key; valid keys: {', '.join(sorted(valid))}"
+            )
+    pnames = [p.name for p in sc.pushers]
+    if len(set(pnames)) != len(pnames):
+        raise ConfigError(f"pushers: names must be unique, got {pnames}")
+    for i, p in enumerate(sc.pushers):
+        where = f"pushers[{i}]"
+        if p.shape not in SHAPES:
+            raise ConfigError(f"{where}.shape: {p.shape!r} unknown; choose from {SHAPES}")
+        need = {"sphere": 1, "capsule": 2, "box": 3}[p.shape]
+        if len(p.size) != need or min(p.size) <= 0:
+            raise ConfigError(f"{where}.size: a {p.shape} needs {need} positive values [m]")
+        last = -1.0
+        for j, push in enumerate(p.pushes):
+            w = f"{where}.pushes[{j}]"
+            end = push.end if push.end is not None else push.release + 1.0
+            if not push.start < push.contact <= push.release < end:
+                raise ConfigError(
+                    f"{w}: need start < contact <= release < end, got {push.start}, "
+                    f"{push.contact}, {push.release}, {end}"
+                )
+            if push.start < last:
+                raise ConfigError(f"{w}.start: pushes of one pusher must not overlap in time")
+            last = end
+            if sum(v * v for v in push.direction) < 1e-12:
+                raise ConfigError(f"{w}.direction: must be a non-zero vector")
+
+
+def parse_scenario(data: dict[str, Any], source: str = "<dict>") -> Scenario:
+    """A :class:`Scenario` from a parsed TOML table, validated."""
+    data = dict(data)
+    data.setdefault("source", source)
+    sc = _build(Scenario, data, "")
+    _validate(sc)
+    return sc
+
+
+BUILTIN_DIR = Path(__file__).resolve().parent.parent / "experiments" / "scenarios"
+
+
+def builtin_scenarios() -> list[str]:
+    """Names of the scenarios shipped with coexist."""
+    return sorted(p.stem for p in BUILTIN_DIR.glob("*.toml"))
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """A built-in scenario by name (``paper``, ...) or a TOML file."""
+    key = str(name_or_path)
+    path = BUILTIN_DIR / f"{key}.toml" if key in builtin_scenarios() else Path(key)
+    if not path.is_file():
+        raise ConfigError(
+            f"scenario {key!r} is neither a built-in ({', '.join(builtin_scenarios())}) nor an "
+            "existing TOML file"
+        )
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML ({exc})") from exc
+    return parse_scenario(data, str(path))

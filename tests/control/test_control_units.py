@@ -1,0 +1,187 @@
+"""Unit checks: trajectories, damped pseudoinverse, joint limiter, configuration, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from coexist.control import (
+    ContactController,
+    ContactInput,
+    ControllerConfig,
+    ControlState,
+    DampedPseudoinverse,
+    Hexagon,
+    JointLimiter,
+    PointToPoint,
+    Waypoints,
+)
+from coexist.control.damped_pseudoinverse import smallest_eigenvalue_sym3
+from coexist.errors import CoexistError, ConfigError, InputError, UnknownNameError
+from coexist.robot import load_robot
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    return load_robot("lwr4p")
+
+
+def _samples(traj, t_end, dt=1e-3):
+    x, v = np.empty(3), np.empty(3)
+    X, V = [], []
+    for t in np.arange(0.0, t_end, dt):
+        traj.sample(t, x, v)
+        X.append(x.copy())
+        V.append(v.copy())
+    return np.array(X), np.array(V)
+
+
+def test_hexagon_is_on_the_paper_plane_at_20_cm_per_s():
+    h = Hexagon()
+    X, V = _samples(h, 10.0)
+    assert np.abs(X[:, 0] + 0.55).max() < 1e-12
+    speed = np.linalg.norm(V, axis=1)
+    assert speed.max() == pytest.approx(0.2, abs=1e-9)
+    assert speed[0] == 0.0  # starts at rest
+    assert np.abs(np.diff(V, axis=0)).max() < 3e-3  # continuous velocity (rounded corners)
+    # velocity is the derivative of the position
+    num = np.gradient(X, 1e-3, axis=0)
+    assert np.abs(num - V)[1:-1].max() < 1e-3
+    assert np.linalg.norm(h.position(0.0) - h.start) == 0.0
+
+
+def test_point_to_point_and_waypoints_rest_at_the_ends():
+    p = PointToPoint([0, 0, 0], [0.1, 0.2, 0.0], 2.0)
+    np.testing.assert_allclose(p.position(2.5), [0.1, 0.2, 0.0])
+    assert np.abs(p.velocity(2.0)).max() == 0.0
+    np.testing.assert_allclose(p.position(1.0), [0.05, 0.1, 0.0])
+    w = Waypoints([[0, 0, 0], [0.2, 0, 0], [0.2, 0.2, 0]], speed=0.1)
+    np.testing.assert_allclose(w.position(w.duration + 1.0), [0.2, 0.2, 0.0], atol=1e-12)
+    X, V = _samples(w, w.duration + 0.1)
+    assert np.linalg.norm(V, axis=1).max() == pytest.approx(0.1, abs=1e-9)
+    with pytest.raises(ConfigError):
+        Waypoints([[0, 0, 0]], 0.1)
+    with pytest.raises(ConfigError):
+        PointToPoint([0, 0], [1, 1, 1], 1.0)
+
+
+def test_closed_form_eigenvalue_and_damped_pseudoinverse():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        A = rng.normal(size=(3, 7))
+        S = A @ A.T
+        assert smallest_eigenvalue_sym3(S) == pytest.approx(np.linalg.eigvalsh(S)[0], abs=1e-9)
+    pinv = DampedPseudoinverse(3, 7, 0.04, 0.04)
+    J = rng.normal(size=(3, 7))
+    np.testing.assert_allclose(pinv.compute(J), np.linalg.pinv(J), atol=1e-12)
+    assert pinv.damping == 0.0
+    # rank 2 (a singular contact Jacobian): bounded, no motion along the lost direction
+    Js = J.copy()
+    Js[2] = 0.0
+    Jp = pinv.compute(Js)
+    assert pinv.damping == pytest.approx(0.04)
+    assert np.isfinite(Jp).all() and np.abs(Jp[:, 2]).max() == 0.0
+    assert np.abs(pinv.compute(np.zeros((3, 7)))).max() == 0.0
+
+
+def test_joint_limiter_keeps_velocity_and_position_limits(lwr):
+    lim = JointLimiter(lwr, 0.005)
+    rng = np.random.default_rng(1)
+    out = np.empty(7)
+    for _ in range(200):
+        q = lwr.random_configuration(rng, margin=0.0)
+        a = rng.normal(size=7) * 3.0
+        b = rng.normal(size=7) * 3.0
+        dq = lim.apply(q, a, b, out)
+        assert np.all(np.abs(dq) <= 0.95 * lwr.dq_max + 1e-12)
+        q_next = q + dq * 0.005
+        inside = (q > lwr.q_min + 0.05) & (q < lwr.q_max - 0.05)
+        assert np.all(q_next[inside] <= lwr.q_max[inside] - 0.05 + 1e-12)
+        assert np.all(q_next[inside] >= lwr.q_min[inside] + 0.05 - 1e-12)
+    # inside the limits with room: the primary part is kept, the secondary scaled first
+    q = np.zeros(7)
+    a = 0.5 * lwr.dq_max
+    b = 0.9 * lwr.dq_max
+    dq = lim.apply(q, a, b, out)
+    np.testing.assert_allclose(dq, 0.95 * lwr.dq_max)
+    assert lim.scale_primary == 1.0 and lim.scale_secondary == pytest.approx(0.5)
+
+
+def test_config_defaults_are_the_papers_and_bad_values_raise():
+    c = ControllerConfig()
+    assert (c.f_relax, c.f_abort, c.k_0, c.k_f, c.k_a, c.k_e, c.k_n, c.n_s, c.forgetting) == (
+        5.0, 25.0, 5.0, 0.05, 0.5, 3.5, 0.6, 20, 0.8,
+    )  # fmt: skip
+    assert c.release_force == 5.0
+    np.testing.assert_array_equal(ControllerConfig(k_0=[1, 2, 3, 4, 5, 6, 7]).gain("k_0", 7),
+                                  np.arange(1.0, 8.0))  # fmt: skip
+    for bad in (
+        {"f_relax": 30.0},
+        {"forgetting": 1.0},
+        {"n_s": 0},
+        {"k_p": -1.0},
+        {"k_a": math.nan},
+        {"velocity_margin": 1.5},
+    ):
+        with pytest.raises(ConfigError):
+            ControllerConfig(**bad)
+    with pytest.raises(ConfigError):
+        ContactController(load_robot("lwr4p"), Hexagon(), ControllerConfig(k_0=(1.0, 2.0)))
+
+
+def _controller(lwr):
+    from coexist.control import position_ik
+
+    h = Hexagon()
+    q0 = position_ik(lwr, h.start, np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0]))
+    return ContactController(lwr, h), q0
+
+
+def test_bad_input_raises_coexist_errors(lwr):
+    ctrl, q0 = _controller(lwr)
+    ctrl.step(0.0, q0, None)
+    bad_q = q0.copy()
+    bad_q[2] = np.nan
+    with pytest.raises(InputError):
+        ctrl.step(0.005, bad_q, None)
+    with pytest.raises(InputError):
+        ctrl.step(0.005, q0[:6], None)
+    with pytest.raises(InputError):
+        ctrl.step(0.005, q0, ContactInput(np.zeros(2)))
+    with pytest.raises(InputError):
+        ctrl.step(0.005, q0, ContactInput(np.array([1.0, np.inf, 0.0])))
+    with pytest.raises(UnknownNameError):
+        ctrl.step(0.005, q0, ContactInput(np.full(3, 4.0), "link9", np.zeros(3), True, 0.005))
+    with pytest.raises(InputError):
+        ctrl.step(0.005, q0, ContactInput(np.full(3, 4.0), None, np.zeros(3), True, 0.005))
+    with pytest.raises(InputError):
+        ctrl.step(0.005, q0, ContactInput(np.full(3, 4.0), "link4", np.zeros(4), True, 0.005))
+    with pytest.raises(InputError):
+        ctrl.step(-1.0, q0, None)  # time going backwards
+    assert issubclass(InputError, CoexistError) and issubclass(UnknownNameError, CoexistError)
+
+
+def test_singular_contact_jacobians_are_handled(lwr):
+    ctrl, q0 = _controller(lwr)
+    ctrl.step(0.0, q0, None)
+    # a point on the axis of joint 1 on link 1: J_c of rank 0 (pure rotation about z): relax
+    # with a damped pseudoinverse, finite and limited command
+    T1 = lwr.link_pose(q0, "link1")
+    on_axis = T1[:3, 3] + [0.0, 0.0, 0.05]
+    out = None
+    for k in range(1, 40):
+        out = ctrl.step(0.005 * k, q0, ContactInput(np.array([0.0, 10.0, 0.0]), "link1", on_axis))
+        assert np.isfinite(out.dq).all() and np.all(np.abs(out.dq) <= lwr.dq_max)
+    assert out is not None and out.state is ControlState.RELAX
+    # abort on it: the admittance cannot move the point, nothing blows up
+    out = ctrl.step(0.2, q0, ContactInput(np.array([0.0, 40.0, 0.0]), "link1", on_axis))
+    assert out.state is ControlState.ABORT and np.isfinite(out.dq).all()
+    # a point on the fixed base is no usable contact point: the safe stop after the timeout
+    ctrl2, _ = _controller(lwr)
+    states = [
+        ctrl2.step(0.005 * k, q0, ContactInput(np.full(3, 10.0), "base", np.zeros(3))).state
+        for k in range(30)
+    ]
+    assert ControlState.RELAX not in states and states[-1] is ControlState.SAFE_STOP
