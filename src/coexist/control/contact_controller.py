@@ -217,6 +217,7 @@ class ContactController:
         self._need_since: float | None = None
         self._over_since: float | None = None
         self._recovered_since: float | None = None
+        self._relax_low_since: float | None = None
         self.q_cd: np.ndarray | None = None
         self._onset_fk = False
         self._anchor_fid = -1
@@ -440,11 +441,18 @@ class ContactController:
                 self._enter_safe_stop()
             elif f_norm > cfg.f_abort and point_ok:
                 self._enter_abort(q)
-            elif f_norm <= cfg.f_relax:
-                self.state = ControlState.IDLE
-                if not need:
-                    self.q_cd = None
-                    self._onset_fk = False
+            elif f_norm <= cfg.f_relax - cfg.relax_hysteresis:
+                # leave RELAX only once the push has stayed low for relax_dwell
+                if self._relax_low_since is None:
+                    self._relax_low_since = t
+                if t - self._relax_low_since >= cfg.relax_dwell - 1e-9:
+                    self._relax_low_since = None
+                    self.state = ControlState.IDLE
+                    if not need:
+                        self.q_cd = None
+                        self._onset_fk = False
+            else:
+                self._relax_low_since = None
         elif st is ControlState.ABORT:
             if vision_failed:
                 self._enter_safe_stop()

@@ -37,6 +37,10 @@ class ControllerConfig:
         k_e: ``K_e`` [N/m], admittance stiffness towards ``x_c,d``.
         k_n: ``K_n`` [1/s], posture gain towards ``q_c,d`` in abort.
         f_relax, f_abort: thresholds on ``||F_hat||`` [N].
+        relax_hysteresis: RELAX is left for IDLE only once ``||F_hat|| <= f_relax -
+            relax_hysteresis`` [N] (our addition: the paper switches at ``f_relax`` both ways,
+            which chatters while a push hovers around 5 N), and only after it has stayed there
+            for ``relax_dwell`` [s] (the link yields and the push returns within that time).
         contact_sigma_threshold, contact_damping_max: damped pseudoinverse of ``J_c`` [m/rad].
         max_contact_speed: cap on ``||xc_dot||`` of the admittance [m/s] (not in the paper: with
             ``K_a = 0.5`` a 25 N push asks 12.5 m/s; the cap keeps the retreat smooth, direction
@@ -92,6 +96,8 @@ class ControllerConfig:
     contact_damping_max: float = 0.02
     max_contact_speed: float = 0.5
     f_release: float | None = None
+    relax_hysteresis: float = 2.0
+    relax_dwell: float = 0.25
     admittance_tolerance: float = 0.005
     resume_speed: float = 0.1
     resume_min_time: float = 0.2

@@ -38,6 +38,8 @@ from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import World, WorldConfig
 
 STATE_CODES = {s: i for i, s in enumerate(ControlState)}
+#: singular values of J_c^T below this [m] count as unobservable directions of the force
+FORCE_LEVER_TOL_M = 0.02
 
 
 def make_trajectory(sc: Scenario) -> Trajectory:
@@ -269,7 +271,8 @@ def run_scenario(
             force = np.zeros(3)
             if d.detected and point is not None:
                 Jc = model.contact_jacobian(s.q, point.link, point.position)
-                force = estimate_force(Jc, r).force
+                # lever arms under 2 cm make a force unobservable, not huge
+                force = estimate_force(Jc, r, atol=FORCE_LEVER_TOL_M).force
             cin = ContactInput(
                 force,
                 point.link if (d.detected and point is not None) else None,

@@ -40,8 +40,11 @@ class PusherSpec:
             (half-extents x, y, z) [m].
         size: shape parameters [m].
         axis: direction of a capsule's axis in the world (unit vector), or the box's x axis.
-        mass: [kg].
+        mass: of the driven carriage [kg].
         stiffness: spring towards the target [N/m].
+        compliance: stiffness of the soft mount of the contact body on the carriage [N/m]
+            (a hand: about 300 N/m).
+        contact_mass: mass of the contact body [kg] (a hand: 0.05 kg).
         damping: [N s/m].
         max_force: spring force cap [N].
         waypoints: targets over time, linearly interpolated; before the first and after the
@@ -60,7 +63,9 @@ class PusherSpec:
     stiffness: float = 400.0
     damping: float = 40.0
     max_force: float = 30.0
-    friction: float = 0.3
+    compliance: float = 300.0
+    contact_mass: float = 0.05
+    friction: float = 0.1
     contact_timeconst: float = 0.03
     rgba: tuple[float, float, float, float] = (0.9, 0.75, 0.6, 1.0)
 
@@ -122,13 +127,26 @@ class Pusher:
     def build(self, mj: mujoco.MjSpec) -> None:
         sp = self.spec
         start, _ = sp.target(0.0)
-        body = mj.worldbody.add_body(name=sp.name, pos=start.tolist(), gravcomp=1.0)
+        # The carriage is driven by the force-limited spring; it carries the contact body on a
+        # soft, critically damped spring (the softness of a hand or of a held box), which keeps
+        # the contact force a smooth function of the robot's motion.
+        carriage = mj.worldbody.add_body(
+            name=f"{sp.name}/carriage", pos=start.tolist(), gravcomp=1.0
+        )
+        for i, ax in enumerate(np.eye(3)):
+            carriage.add_joint(
+                name=f"{sp.name}/slide{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist()
+            )
+        carriage.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=sp.mass, contype=0,
+            conaffinity=0, group=3,
+        )
+        body = carriage.add_body(name=sp.name, gravcomp=1.0)
+        damping = 2.0 * np.sqrt(sp.compliance * sp.contact_mass)
         for i, ax in enumerate(np.eye(3)):
             body.add_joint(
-                name=f"{sp.name}/slide{i}",
-                type=mujoco.mjtJoint.mjJNT_SLIDE,
-                axis=ax.tolist(),
-                damping=0.0,
+                name=f"{sp.name}/soft{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist(),
+                stiffness=sp.compliance, damping=damping,
             )
         gtype = {
             "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -138,15 +156,10 @@ class Pusher:
         size = list(sp.size) + [0.0] * (3 - len(sp.size))
         self.geom_name = f"{sp.name}/geom"
         body.add_geom(
-            name=self.geom_name,
-            type=gtype,
-            size=size,
-            quat=_axis_quat(sp.axis).tolist(),
-            mass=sp.mass,
-            rgba=list(sp.rgba),
-            friction=[sp.friction, 0.005, 0.0001],
-            contype=OBSTACLE_CONTYPE,
-            conaffinity=OBSTACLE_CONAFFINITY,
+            name=self.geom_name, type=gtype, size=size, quat=_axis_quat(sp.axis).tolist(),
+            mass=sp.contact_mass, rgba=list(sp.rgba), friction=[sp.friction, 0.005, 0.0001],
+            solref=[sp.contact_timeconst, 1.0],
+            contype=OBSTACLE_CONTYPE, conaffinity=OBSTACLE_CONAFFINITY,
         )
 
     def attach(self, world: World) -> None:

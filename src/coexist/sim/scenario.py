@@ -208,11 +208,13 @@ class PusherConfig:
     size: tuple[float, ...] = (0.04, 0.08)  # sphere (r), capsule (r, half-length), box (half-ext)
     axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
     park: tuple[float, float, float] = (-0.6, 0.9, 0.3)  # where it waits [m]
-    mass: float = 1.0  # [kg]
-    stiffness: float = 400.0  # [N/m]
+    mass: float = 0.3  # driven carriage [kg]
+    stiffness: float = 400.0  # spring towards the target [N/m]
     damping: float = 40.0  # [N s/m]
     max_force: float = 30.0  # [N]
-    friction: float = 0.3
+    compliance: float = 300.0  # soft mount of the contact body (a hand's softness) [N/m]
+    contact_mass: float = 0.05  # [kg]
+    friction: float = 0.1
     contact_timeconst: float = 0.03  # softness of the pusher's surface [s]
     kind: str = "hand"  # hand | box | object (labels in plots)
     pushes: tuple[PushConfig, ...] = ()
