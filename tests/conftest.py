@@ -6,6 +6,8 @@ from pathlib import Path
 
 import pytest
 
+import coexist  # noqa: F401  (first: chooses MuJoCo's GL backend before anything imports mujoco)
+
 REAL = Path(__file__).resolve().parents[2] / "shared" / "real"
 
 

@@ -40,7 +40,8 @@ class Renderer:
             raise RenderError(
                 f"no OpenGL context for offscreen rendering (MUJOCO_GL={backend}): {exc}. On a "
                 "machine without a display install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) "
-                "or OSMesa and set MUJOCO_GL=egl or MUJOCO_GL=osmesa"
+                "or OSMesa and set MUJOCO_GL=egl or MUJOCO_GL=osmesa before mujoco is first imported "
+                "(import coexist before mujoco does that when there is no display)"
             ) from exc
         self.width, self.height = width, height
 
@@ -50,10 +51,13 @@ class Renderer:
         self._r.update_scene(data, camera=camera)
         return self._r.render().copy()
 
-    def depth(self, data: object, camera: str) -> np.ndarray:
-        """(H, W) float32 depth along the optical axis [m] (MuJoCo's linearised depth)."""
+    def depth(self, data: object, camera: str, scene_option: object | None = None) -> np.ndarray:
+        """(H, W) float32 depth along the optical axis [m] (MuJoCo's linearised depth).
+
+        ``scene_option``: a ``mujoco.MjvOption`` (e.g. to hide geom groups), None: default.
+        """
         self._r.enable_depth_rendering()
-        self._r.update_scene(data, camera=camera)
+        self._r.update_scene(data, camera=camera, scene_option=scene_option)
         out = self._r.render().astype(np.float32)
         self._r.disable_depth_rendering()
         return out
