@@ -12,6 +12,9 @@ Keys (stable; units in the names):
 - ``localization.link_accuracy``: fraction of those ticks with the right link.
 - ``force.error_n_median``, ``force.rel_error_median``: ``|F_est - F_true|`` [N] and relative,
   over ticks where the contact is detected, a point is estimated and ``|F_true| > 2 N``.
+- ``force.rel_error_observable_median``: the same against the part of the true force that the
+  contact Jacobian can observe (its projection on the observable subspace; SPEC section 2: only
+  components outside the null space of ``J_c^T`` are observable, e.g. on the LWR4+'s link 3).
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
   those states [m] (idle: after the first second and away from a resume by 1 s).
 - ``states``: list of ``{t, state}`` at each change of controller state.
@@ -95,6 +98,15 @@ def compute_metrics(
     fsel = det & has_point & (f_true > 2.0)
     ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
     frel = ferr / f_true[fsel]
+    obs_rel = []
+    if "force_obs_basis" in log:
+        for k in np.flatnonzero(fsel):
+            B = log["force_obs_basis"][k]  # (3, 3), columns beyond the rank are zero
+            F = log["force_true"][k]
+            Fo = B @ (B.T @ F)
+            n = float(np.linalg.norm(Fo))
+            if n > 1.0:
+                obs_rel.append(float(np.linalg.norm(log["force_est"][k] - Fo)) / n)
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
     # idle ticks away from the start and from a return to idle (the resume blend)
@@ -125,6 +137,7 @@ def compute_metrics(
         "localization.samples": int(sel.sum()),
         "force.error_n_median": med(ferr),
         "force.rel_error_median": med(frel),
+        "force.rel_error_observable_median": med(obs_rel),
         "force.samples": int(fsel.sum()),
         "task.error_m_max_idle": mx(te[idle]),
         "task.error_m_max_relax": mx(te[relax]),

@@ -16,6 +16,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
+import mujoco
 import numpy as np
 
 from coexist.control.contact_controller import ContactController, ContactInput, ControlState
@@ -23,9 +24,9 @@ from coexist.control.controller_config import ControllerConfig
 from coexist.control.inverse_kinematics import position_ik
 from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoints
 from coexist.depth.camera import KINECT_V2, Camera, look_at
-from coexist.depth.filter import RobotFilter
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
+from coexist.experiments.vision import VisionPipeline
 from coexist.errors import CoexistError, ConfigError
 from coexist.observer import CollisionDetector, MomentumObserver, estimate_force
 from coexist.robot import RobotModel, load_description
@@ -34,7 +35,7 @@ from coexist.robot.mismatch import scale_link_masses
 from coexist.sim.noise import JointNoise
 from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
 from coexist.sim.scenario import Scenario
-from coexist.sim.sensors import KinectNoise, SimulatedKinect
+from coexist.sim.sensors import KinectNoise
 from coexist.sim.world import World, WorldConfig
 
 STATE_CODES = {s: i for i, s in enumerate(ControlState)}
@@ -215,21 +216,23 @@ def run_scenario(
         dt = world.config.fri.control_period_s
         history = JointHistory(model.n, capacity=64)
         knoise = KinectNoise() if sc.noise.depth else KinectNoise.off()
-        kinects = [
-            SimulatedKinect(world, c.name, rate_hz=cc.rate_hz, noise=knoise, seed=sc.seed + i)
-            for i, (c, cc) in enumerate(zip(cams, sc.cameras, strict=True))
-        ]
         lc = sc.localization
-        backgrounds = [k.background() for k in kinects] if lc.background else []
+        rates = {c.rate_hz for c in sc.cameras}
+        if len(rates) != 1:
+            raise ConfigError(f"cameras: one frame rate for all cameras, got {sorted(rates)}")
         backend = None if lc.backend == "auto" else lc.backend
+        empty = None
+        if lc.background:
+            # the empty scene: pushers at their parking places (as at t = 0), robot hidden
+            empty = mujoco.MjData(world.model)
+            mujoco.mj_copyData(empty, world.model, world.data)
+        vision = VisionPipeline(
+            world.model, desc, world.robot.base_pose, cams, rates.pop(), knoise, sc.seed,
+            lc.padding, empty, backend,
+        )
         localizer = ContactLocalizer(
-            model,
-            candidate_links=sc.robot.contact_links,
-            padding=lc.padding,
-            rho=lc.rho,
-            backend=backend,
-            history=history,
-            robot_filter=RobotFilter(backend, backgrounds=backgrounds),
+            model, candidate_links=sc.robot.contact_links, padding=lc.padding, rho=lc.rho,
+            backend=backend, history=history,
         )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         det = CollisionDetector(thresholds)
@@ -252,10 +255,8 @@ def run_scenario(
             world.step_control_period()
             s = nz(world.joint_state())
             history.append(s.t, s.q)
-            for kin in kinects:
-                frame = kin.poll()
-                if frame is not None:
-                    localizer.filter(frame)
+            for filtered in vision.poll(s.t, world.data, s.q):
+                localizer.set_filtered(filtered)
             r = obs.step(s.q, s.dq, s.tau, dt)
             d = det.step(r, dt)
             loc = None
@@ -269,10 +270,13 @@ def run_scenario(
             if point is not None and last_point_t is not None and s.t - last_point_t > 0.05:
                 point = None  # a stale point is no point (the controller's timeout decides)
             force = np.zeros(3)
+            basis = np.zeros((3, 3))
             if d.detected and point is not None:
                 Jc = model.contact_jacobian(s.q, point.link, point.position)
                 # lever arms under 2 cm make a force unobservable, not huge
-                force = estimate_force(Jc, r, atol=FORCE_LEVER_TOL_M).force
+                est = estimate_force(Jc, r, atol=FORCE_LEVER_TOL_M)
+                force = est.force
+                basis[:, : est.rank] = est.observable
             cin = ContactInput(
                 force,
                 point.link if (d.detected and point is not None) else None,
@@ -326,8 +330,7 @@ def run_scenario(
             bar.update(s.t, out.state.value)
         wall = time.perf_counter() - t_wall
         bar.close()
-        for kin in kinects:
-            kin.close()
+        vision.close()
         return RunResult(
             sc,
             log.arrays(),

@@ -1,8 +1,9 @@
 """Scripted, compliant pushers: a person's hand and forearm (capsules), a box, a probe sphere.
 
-A pusher is a free-floating body (three slide joints: it translates, it does not rotate, and
-gravity is compensated) driven towards a scripted target by a force-limited spring-damper,
-``F = sat(K (x_target - x) - D v, F_max)``. Pressed against the robot, it pushes with whatever
+A pusher is a free-floating carriage (three slide joints: it translates, it does not rotate,
+gravity is compensated) driven towards a scripted target by a spring-damper
+``F = K (x_target - x) - D v`` that saturates to a constant push of ``F_max`` towards the target
+when ``K |x_target - x| > F_max``; it carries its contact body on a soft spring. Pressed against the robot, it pushes with whatever
 force the spring reaches, at most ``F_max``: contact forces arise from the interaction, like a
 person's push, not from a script.
 """
@@ -184,10 +185,14 @@ class Pusher:
         target, fmax = self.target_at(world)
         x = self._origin + d.qpos[self._qadr]
         v = d.qvel[self._dofs]
-        f = self.spec.stiffness * (target - x) - self.spec.damping * v
+        f = self.spec.stiffness * (target - x)
         norm = float(np.linalg.norm(f))
         if norm > fmax:
+            # saturated: a constant push of fmax towards the target, as a person leaning on
+            # the arm; no damping, so the pusher follows a link that yields
             f *= fmax / norm
+        else:
+            f -= self.spec.damping * v
         d.qfrc_applied[self._dofs] = f
 
 

@@ -1,0 +1,434 @@
+"""ContactLocalizer: where on the robot a contact is, from depth frames (SPEC section 3).
+
+Pipeline per camera: virtual render of the padded robot at the frame's configuration ->
+robot filter (``d_f``, labels) -> virtual render at the current configuration -> depth-space
+distances -> contact candidates. The visible robot point at minimum distance is the contact
+point; it is back-projected to the world (eq. 9), moved onto the link's real (unpadded) surface
+(the nearest surface point of that link's mesh), and given its contact Jacobian (eq. 10).
+
+Multi-rate use (the paper's 30 Hz camera, ~170 Hz localisation): :meth:`ContactLocalizer.filter`
+a new frame once, at the configuration the robot had when it was taken (from a
+:class:`~coexist.depth.sync.JointHistory`), then :meth:`ContactLocalizer.update` with the current
+configuration as often as needed: it re-renders the robot and measures against the last
+filtered frame of every camera. :meth:`ContactLocalizer.localize` does both in one call.
+
+Several contacts (Remark 1): every connected region of a link's pixels closer than ``d_th`` to
+an obstacle gives one point (its nearest pixel). Several cameras (Remark 3): the candidates of
+all cameras are fused: points on the same link within ``fuse_radius`` of each other are one
+contact, the one of smallest distance kept.
+
+"No contact point" is a result, not an error: :class:`Localization` with ``points == ()``,
+``min_distance == inf`` and ``status`` saying why (no obstacle near the candidate links, no
+valid depth data, no frame filtered yet).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from coexist.depth.backends import Backend, get_backend
+from coexist.depth.distances import DEFAULT_RHO, DistanceImage, depth_distances
+from coexist.depth.filter import FilteredFrame, RobotFilter
+from coexist.depth.frame import DepthFrame
+from coexist.depth.sync import JointHistory
+from coexist.depth.virtual import DEFAULT_PADDING, VirtualImage, VirtualRenderer
+from coexist.errors import InputError, UnknownNameError
+from coexist.robot.description import RobotDescription
+from coexist.robot.model import RobotModel
+
+
+@dataclass(frozen=True, eq=False)
+class ContactPoint:
+    """One contact candidate.
+
+    Attributes:
+        link: the robot link it is on.
+        position: (3,) world position on the link's real surface [m]: the surface point nearest
+            to the obstacle point (see ``obstacle_position``).
+        distance: the paper's depth-space distance ``d(O, P)`` from the padded robot pixel to
+            the nearest obstacle pixel [m] (0 once the obstacle is inside the padding).
+        surface_distance: distance from the obstacle point to the link's real surface [m]
+            (the padding taken out; about 0 at a contact, up to sensor noise).
+        direct_distance: distance from the patch's nearest obstacle point, at its measured
+            depth (no occlusion rule), to the link's real surface [m]. It ranks candidates of
+            equal ``distance``: an obstacle in front of the robot gives 0 to every pixel it
+            hides, the link it really touches is the one nearest to what the sensor saw.
+        pixel: (u, v) robot pixel it came from [px].
+        camera: name of the camera that saw it.
+        obstacle_position: (3,) world position of the nearest obstacle pixel, at the depth the
+            occlusion rule gives it [m].
+        robot_position: (3,) the padded-surface point of the pixel, back-projected [m] (eq. 9).
+        jacobian: (3, n) contact Jacobian ``J_c`` at ``position`` (eq. 10) [m/rad].
+    """
+
+    link: str
+    position: np.ndarray  # (3,) [m]
+    distance: float
+    surface_distance: float
+    direct_distance: float
+    pixel: tuple[int, int]
+    camera: str
+    obstacle_position: np.ndarray  # (3,) [m]
+    robot_position: np.ndarray  # (3,) [m]
+    jacobian: np.ndarray  # (3, n)
+
+
+class StageTimings(NamedTuple):
+    """Wall time of each stage of one localisation [s] (summed over cameras)."""
+
+    render: float  # virtual renders (filter-time and current configuration)
+    filter: float  # robot filter
+    distances: float  # depth-space distances
+    contact: float  # candidates, back-projection, surface point, Jacobian, fusion
+    total: float
+
+
+@dataclass(frozen=True, eq=False)
+class Localization:
+    """Result of one localisation.
+
+    Attributes:
+        points: contact candidates sorted by distance (nearest first); () when none.
+        min_distance: smallest depth-space distance ``d(O, P)`` seen, to the padded robot [m];
+            inf when none.
+        timings: per-stage wall time [s].
+        q: (n,) configuration the distances are measured at [rad].
+        frame_times: time of the frame used per camera [s].
+        status: ``"ok"``, or why there is no point: ``"no obstacle near the candidate
+            links"``, ``"no valid depth data"``, ``"no filtered frame"``.
+        distances: the per-camera distance images (for plots and diagnostics).
+    """
+
+    points: tuple[ContactPoint, ...]
+    min_distance: float
+    timings: StageTimings
+    q: np.ndarray
+    frame_times: dict[str, float]
+    status: str = "ok"
+    distances: tuple[DistanceImage, ...] = ()
+
+    @property
+    def surface_distance(self) -> float:
+        """Distance of the nearest candidate's obstacle point to the real surface [m] (inf)."""
+        return self.points[0].surface_distance if self.points else float("inf")
+
+    @property
+    def contact(self) -> ContactPoint | None:
+        """The nearest candidate (the paper's contact point), None when there is none."""
+        return self.points[0] if self.points else None
+
+
+class ContactLocalizer:
+    """Contact point localisation in depth space, for one robot and one or more cameras.
+
+    Args:
+        robot: the robot model (its base pose must be the robot's in the camera's world).
+        candidate_links: links that may be reported (default: the description's
+            ``contact_links``; the paper leaves out links 1-2). Filtering always removes
+            the whole robot.
+        padding: enlargement of the link meshes [m], one value or per link.
+        rho: half-side of the surveillance cube [m] (the paper: 0.10).
+        d_th: distance under which a region is a contact point of its own [m] (Remark 1).
+        fuse_radius: points of one link nearer than this (across cameras) are one [m].
+        backend: kernel backend (``"numpy"``, ``"numba"``, ``"cuda"``; None: default).
+        robot_filter: the filter (default: ``RobotFilter(backend)``), e.g. with backgrounds.
+        history: joint history used to find the configuration at a frame's time.
+        cell: mesh simplification cell of the padded meshes [m] (see VirtualRenderer).
+        renderer: a prepared VirtualRenderer (overrides padding, cell, backend of the render).
+        tie_tol: robot pixels connected to the nearest one whose distance is within this of
+            its are one contact patch, averaged into one point [m] (Remark 2).
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel | RobotDescription,
+        candidate_links: Sequence[str] | None = None,
+        padding: float | dict[str, float] = DEFAULT_PADDING,
+        rho: float = DEFAULT_RHO,
+        d_th: float = 0.02,
+        fuse_radius: float = 0.05,
+        backend: str | Backend | None = None,
+        robot_filter: RobotFilter | None = None,
+        history: JointHistory | None = None,
+        cell: float = 0.01,
+        renderer: VirtualRenderer | None = None,
+        tie_tol: float = 0.005,
+    ) -> None:
+        self.backend = get_backend(backend)
+        self.renderer = renderer or VirtualRenderer(
+            robot, padding=padding, backend=self.backend, cell=cell
+        )
+        self.robot = self.renderer.robot
+        if not rho > 0:
+            raise InputError(f"rho must be a positive length [m], got {rho}")
+        self.rho = float(rho)
+        self.d_th = float(d_th)
+        self.fuse_radius = float(fuse_radius)
+        self.tie_tol = float(tie_tol)
+        self._tie_radius_px = 40
+        self.filter_ = robot_filter or RobotFilter(self.backend)
+        self.history = history
+        links = self.renderer.link_names
+        if candidate_links is None:
+            cl = self.robot.description.contact_links
+            candidate_links = tuple(cl) if cl is not None else links
+        for name in candidate_links:
+            if name not in links:
+                raise UnknownNameError("candidate link (with geometry)", name, links)
+        self.candidate_links = tuple(candidate_links)
+        self.candidate = np.array([n in self.candidate_links for n in links], dtype=np.bool_)
+        self._filtered: dict[str, FilteredFrame] = {}
+
+    # ----------------------------------------------------------------- frames
+    @property
+    def filtered_frames(self) -> dict[str, FilteredFrame]:
+        """The last filtered frame of each camera (by camera name)."""
+        return dict(self._filtered)
+
+    def filter(
+        self, frame: DepthFrame, q_frame: np.ndarray | None = None
+    ) -> tuple[FilteredFrame, VirtualImage]:
+        """Remove the robot from ``frame`` and keep the result for :meth:`update`.
+
+        Args:
+            frame: the depth frame.
+            q_frame: the robot's configuration at ``frame.t`` [rad]; None: from ``history``.
+
+        Raises:
+            StaleDataError: the frame is older than the joint history (or newer than it).
+            InputError: no ``q_frame`` and no history.
+        """
+        if not isinstance(frame, DepthFrame):
+            raise InputError(f"expected a DepthFrame, got {type(frame).__name__}")
+        if q_frame is None:
+            if self.history is None:
+                raise InputError(
+                    "filter() needs q_frame or a JointHistory (ContactLocalizer(history=...))"
+                )
+            q_frame = self.history.at(frame.t)
+        virtual = self.renderer.render(q_frame, frame.camera, surface=True)
+        filtered = self.filter_.apply(frame, virtual)
+        self._filtered[frame.camera.name] = filtered
+        return filtered, virtual
+
+    def set_filtered(self, filtered: FilteredFrame) -> None:
+        """Use ``filtered`` (made elsewhere, e.g. by a vision thread) as its camera's last
+        filtered frame for :meth:`update`."""
+        if not isinstance(filtered, FilteredFrame):
+            raise InputError(f"expected a FilteredFrame, got {type(filtered).__name__}")
+        self._filtered[filtered.camera.name] = filtered
+
+    def forget(self, camera: str | None = None) -> None:
+        """Drop the filtered frame of ``camera`` (None: of every camera)."""
+        if camera is None:
+            self._filtered.clear()
+        else:
+            self._filtered.pop(camera, None)
+
+    # ----------------------------------------------------------------- localisation
+    def localize(
+        self,
+        q: np.ndarray,
+        frames: Sequence[DepthFrame] | DepthFrame,
+        q_frames: Sequence[np.ndarray] | np.ndarray | None = None,
+    ) -> Localization:
+        """Filter ``frames`` and localise at the current configuration ``q`` [rad].
+
+        Each frame is filtered at ``q_frames`` (one per frame), else at the history's q at the
+        frame's time when the localizer has a history, else at ``q`` (a robot that has not
+        moved since the frame).
+        """
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
+        if not frames:
+            raise InputError("localize() needs at least one DepthFrame")
+        names = [f.camera.name for f in frames]
+        if len(set(names)) != len(names):
+            raise InputError(f"one frame per camera, got cameras {names}")
+        if q_frames is not None:
+            qf = np.asarray(q_frames, dtype=float)
+            qfs = [qf] * len(frames) if qf.ndim == 1 else list(qf)
+            if len(qfs) != len(frames):
+                raise InputError(f"{len(frames)} frames but {len(qfs)} configurations")
+        t_render = t_filter = 0.0
+        reuse: dict[str, VirtualImage] = {}
+        for i, frame in enumerate(frames):
+            if q_frames is not None:
+                qi = qfs[i]
+            elif self.history is not None:
+                qi = self.history.at(frame.t)
+            else:
+                qi = q
+            filtered, virtual = self.filter(frame, qi)
+            t_render += virtual.seconds
+            t_filter += filtered.seconds
+            if np.array_equal(virtual.q, q):
+                reuse[frame.camera.name] = virtual
+        return self._measure(q, names, reuse, t_render, t_filter, t0)
+
+    def update(self, q: np.ndarray, cameras: Sequence[str] | None = None) -> Localization:
+        """Localise at configuration ``q`` [rad] against the last filtered frame of each camera
+        (or of ``cameras``): the fast, multi-rate step."""
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        names = list(self._filtered) if cameras is None else list(cameras)
+        for n in names:
+            if n not in self._filtered:
+                raise UnknownNameError("filtered camera", n, self._filtered)
+        return self._measure(q, names, {}, 0.0, 0.0, t0)
+
+    def _measure(
+        self,
+        q: np.ndarray,
+        names: list[str],
+        reuse: dict[str, VirtualImage],
+        t_render: float,
+        t_filter: float,
+        t0: float,
+    ) -> Localization:
+        t_dist = t_contact = 0.0
+        dimgs: list[DistanceImage] = []
+        candidates: list[ContactPoint] = []
+        min_d = float("inf")
+        any_valid = False
+        frame_times = {}
+        for name in names:
+            filtered = self._filtered[name]
+            frame_times[name] = filtered.t
+            any_valid = any_valid or bool(np.any(filtered.labels > 1))  # not no-data/range
+            virtual = reuse.get(name)
+            if virtual is None:
+                virtual = self.renderer.render(q, filtered.camera, surface=False)
+                t_render += virtual.seconds
+            di = depth_distances(virtual, filtered, self.candidate, self.rho, self.backend)
+            t_dist += di.seconds
+            dimgs.append(di)
+            t1 = time.perf_counter()
+            candidates += self._candidates(q, di)
+            t_contact += time.perf_counter() - t1
+            min_d = min(min_d, di.min_distance)
+        t1 = time.perf_counter()
+        points = self._fuse(candidates)
+        t_contact += time.perf_counter() - t1
+        if not names:
+            status = "no filtered frame"
+        elif points:
+            status = "ok"
+        elif not any_valid:
+            status = "no valid depth data"
+        else:
+            status = "no obstacle near the candidate links"
+        total = time.perf_counter() - t0
+        return Localization(
+            points,
+            min_d,
+            StageTimings(t_render, t_filter, t_dist, t_contact, total),
+            q.copy(),
+            frame_times,
+            status,
+            tuple(dimgs),
+        )
+
+    # ----------------------------------------------------------------- candidates
+    def _candidates(self, q: np.ndarray, di: DistanceImage) -> list[ContactPoint]:
+        dist = di.distance
+        flat = int(np.argmin(dist))
+        best = float(dist.flat[flat])
+        if not np.isfinite(best):
+            return []
+        seeds = [flat]
+        if best < self.d_th:
+            seeds = self._regions(di)
+        return [self._point(q, di, s) for s in seeds]
+
+    def _regions(self, di: DistanceImage) -> list[int]:
+        """Flat index of the nearest pixel of each connected under-threshold region per link."""
+        from scipy import ndimage
+
+        close = di.distance < self.d_th
+        ys, xs = np.nonzero(close)
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        sub = close[y0:y1, x0:x1]
+        ids = di.virtual.link_id[y0:y1, x0:x1]
+        dsub = di.distance[y0:y1, x0:x1]
+        w = di.distance.shape[1]
+        out = []
+        for k in np.unique(ids[sub]):
+            lab, n = ndimage.label(sub & (ids == k), structure=np.ones((3, 3), bool))
+            for r in range(1, n + 1):
+                m = lab == r
+                j = int(np.argmin(np.where(m, dsub, np.inf)))
+                jy, jx = divmod(j, x1 - x0)
+                out.append(int((y0 + jy) * w + x0 + jx))
+        return out
+
+    def _tie_region(self, di: DistanceImage, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (rows, cols) of the seed's link connected to it with distance within
+        ``tie_tol`` of the seed's: a surface contact (a hand) gives a patch of near-equal
+        distances, treated as one point (Remark 2)."""
+        from scipy import ndimage
+
+        h, w = di.distance.shape
+        r = self._tie_radius_px
+        y0, y1, x0, x1 = max(y - r, 0), min(y + r + 1, h), max(x - r, 0), min(x + r + 1, w)
+        sub = di.distance[y0:y1, x0:x1] <= di.distance[y, x] + self.tie_tol
+        sub &= di.virtual.link_id[y0:y1, x0:x1] == di.virtual.link_id[y, x]
+        lab, _ = ndimage.label(sub, structure=np.ones((3, 3), bool))
+        ys, xs = np.nonzero(lab == lab[y - y0, x - x0])
+        return ys + y0, xs + x0
+
+    def _point(self, q: np.ndarray, di: DistanceImage, flat: int) -> ContactPoint:
+        v = di.virtual
+        cam = v.camera
+        w = v.depth.shape[1]
+        y, x = divmod(flat, w)
+        link = v.link_names[int(v.link_id[y, x])]
+        ys, xs = self._tie_region(di, y, x)
+        o = di.nearest[ys, xs]
+        oy, ox = np.divmod(o, w)
+        dv = v.depth[ys, xs].astype(float)
+        df = di.filtered.depth[oy, ox].astype(float)
+        p_rob = cam.back_project(xs, ys, dv)
+        p_robot = p_rob.mean(axis=0)
+        # the patch's obstacle points at the depth the occlusion rule gives them
+        p_obst = cam.back_project(ox, oy, np.maximum(df, dv)).mean(axis=0)
+        # the measured obstacle point nearest to the patch, without the rule, and its distance
+        # to this link's real surface (ranks candidates of equal distance)
+        o_meas = cam.back_project(ox, oy, df)
+        near = int(np.argmin(np.linalg.norm(o_meas - p_rob, axis=1)))
+        direct_d = np.linalg.norm(
+            o_meas[near] - self.renderer.surface_point(q, link, o_meas[near])
+        )
+        position = self.renderer.surface_point(q, link, p_obst)
+        J = self.robot.contact_jacobian(q, link, position)
+        return ContactPoint(
+            link,
+            position,
+            float(di.distance[y, x]),
+            float(np.linalg.norm(p_obst - position)),
+            float(direct_d),
+            (x, y),
+            cam.name,
+            p_obst,
+            p_robot,
+            J,
+        )
+
+    def _fuse(self, candidates: list[ContactPoint]) -> tuple[ContactPoint, ...]:
+        kept: list[ContactPoint] = []
+        # nearest first; distances equal within tie_tol rank by the direct distance
+        tol = max(self.tie_tol, 1e-9)
+        for c in sorted(candidates, key=lambda c: (np.floor(c.distance / tol), c.direct_distance)):
+            if any(
+                k.link == c.link and np.linalg.norm(k.position - c.position) < self.fuse_radius
+                for k in kept
+            ):
+                continue
+            kept.append(c)
+        return tuple(kept)

@@ -1,0 +1,65 @@
+"""Scenario files: the built-ins load, and every mistake names its key."""
+
+from __future__ import annotations
+
+import pytest
+
+from coexist.errors import ConfigError
+from coexist.sim.scenario import builtin_scenarios, load_scenario, parse_scenario
+
+
+def test_builtin_paper_scenario_has_the_papers_events():
+    assert "paper" in builtin_scenarios()
+    sc = load_scenario("paper")
+    assert sc.robot.name == "lwr4p" and sc.duration >= 80
+    pushes = [(p.name, push.link, push.contact) for p in sc.pushers for push in p.pushes]
+    assert [link for _, link, _ in pushes] == ["link3", "link6", "link3", "link5", "link3"]
+    assert [round(c) for _, _, c in pushes] == [3, 13, 26, 46, 73]
+    assert sc.task.type == "hexagon" and sc.task.center[0] == pytest.approx(-0.55)
+    assert sc.task.speed == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"durration": 3}, r"^durration: unknown key; valid keys here: name, description"),
+        ({"task": {"type": "circle"}}, r"task.type: 'circle' unknown; choose from"),
+        ({"task": {"speed": "fast"}}, r"task.speed: expected a number, got 'fast'"),
+        ({"robot": {"q0": [0, 1]}, "duration": -1}, r"duration: must be > 0"),
+        ({"pushers": [{"name": "h", "pushes": [{"lnk": "link3"}]}]},
+         r"pushers\[0\].pushes\[0\].lnk: unknown key"),
+        ({"pushers": [{"name": "h", "pushes": [{"link": "link3", "start": 2, "contact": 1,
+                                                 "release": 3}]}]},
+         r"pushers\[0\].pushes\[0\]: need start < contact <= release < end"),
+        ({"pushers": [{"name": "h", "shape": "cone"}]}, r"pushers\[0\].shape: 'cone' unknown"),
+        ({"pushers": [{"name": "h", "shape": "box", "size": [0.1]}]},
+         r"pushers\[0\].size: a box needs 3 positive values"),
+        ({"pushers": [{"pushes": []}]}, r"pushers\[0\]: missing required key\(s\) name"),
+        ({"controller": {"k_x": 1.0}}, r"controller.k_x: unknown key; valid keys: "),
+        ({"cameras": [{"name": "a"}, {"name": "a"}]}, r"cameras: names must be unique"),
+        ({"cameras": [{"preset": "realsense"}]}, r"cameras\[0\].preset: 'realsense' unknown"),
+    ],
+)
+def test_bad_scenarios_name_the_key(data, message):
+    with pytest.raises(ConfigError, match=message):
+        parse_scenario(data)
+
+
+def test_missing_or_broken_files(tmp_path):
+    with pytest.raises(ConfigError, match="neither a built-in .*paper.* nor an existing TOML"):
+        load_scenario(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = \n")
+    with pytest.raises(ConfigError, match="not valid TOML"):
+        load_scenario(bad)
+
+
+def test_unknown_link_in_a_push_is_reported_with_the_valid_links():
+    from coexist.experiments.runner import make_pushers
+    from coexist.robot import load_robot
+
+    sc = parse_scenario({"pushers": [{"name": "h", "pushes": [
+        {"link": "link9", "start": 0.1, "contact": 1, "release": 2}]}]})
+    with pytest.raises(ConfigError, match=r"pushers\[0\].pushes\[0\].link: unknown link "
+                                          r"'link9'; available links: base, link1"):
+        make_pushers(sc, load_robot("lwr4p"))
