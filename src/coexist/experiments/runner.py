@@ -312,6 +312,7 @@ def run_scenario(
                 detected=d.detected,
                 force_est=force,
                 force_true=f_true,
+                force_obs_basis=basis,
                 point_est=point.position if point is not None else np.full(3, np.nan),
                 link_est=point.link if point is not None else "",
                 point_true=p_true,
