@@ -20,6 +20,7 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     metrics["scenario"] = res.scenario.name
     metrics["seed"] = res.scenario.seed
     metrics["thresholds_nm"] = res.thresholds.tolist()
+    metrics["snapshots"] = [{"t": round(s["t"], 3), "state": s["state"]} for s in res.snapshots]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log = dict(res.log)
     log["link_names"] = np.array(res.link_names)

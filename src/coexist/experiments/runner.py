@@ -357,8 +357,14 @@ class _Snapshots:
         self._renderer: Any = None
 
     def on_state(self, t: float, state: ControlState) -> None:
-        if self.times is None and state != ControlState.IDLE and len(self.taken) < 12:
-            self.pending.append(t + 0.4)  # a moment into the new state
+        # like the paper's image sequences: moments into each contact state, and the return
+        if self.times is None and len(self.taken) + len(self.pending) < 15:
+            if state == ControlState.IDLE:
+                if t > 1.0:
+                    self.pending.append(t + 0.5)
+            else:
+                self.pending += [t + 0.3, t + 1.2]
+            self.pending.sort()
 
     def maybe(self, t: float, point: Any, force: np.ndarray, state: ControlState) -> None:
         due = self.times if self.times is not None else self.pending

@@ -170,11 +170,21 @@ class Pusher:
         self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
         start, _ = self.spec.target(0.0)
         self._origin = start
+        self._geom_id = m.geom(self.geom_name).id
         world.add_step_callback(self.apply)
 
     def position(self, world: World) -> np.ndarray:
         """World position of the pusher's centre [m], (3,)."""
         return self._origin + world.data.qpos[self._qadr]
+
+    def _touching(self, world: World) -> bool:
+        d = world.data
+        g = self._geom_id
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if c.geom1 == g or c.geom2 == g:
+                return True
+        return False
 
     def target_at(self, world: World) -> tuple[np.ndarray, float]:
         """Spring target (3,) [m] and force cap [N] now; subclasses script it differently."""
@@ -188,9 +198,11 @@ class Pusher:
         f = self.spec.stiffness * (target - x)
         norm = float(np.linalg.norm(f))
         if norm > fmax:
-            # saturated: a constant push of fmax towards the target, as a person leaning on
-            # the arm; no damping, so the pusher follows a link that yields
             f *= fmax / norm
+            if not self._touching(world):
+                f -= self.spec.damping * v
+            # else: a constant push of fmax towards the target, as a person leaning on the
+            # arm, with no damping, so that the pusher follows a link that yields
         else:
             f -= self.spec.damping * v
         d.qfrc_applied[self._dofs] = f

@@ -1,0 +1,96 @@
+"""The multi-rate runner end to end on short scenarios: states, metrics, outputs, determinism."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from coexist.experiments.run import run
+from coexist.experiments.runner import run_scenario
+from coexist.sim.scenario import parse_scenario
+
+HAND = {
+    "name": "hand", "shape": "capsule", "size": [0.045, 0.12], "axis": [0.0, 1.0, 0.0],
+    "park": [-0.3, -1.0, 0.65], "mass": 0.3, "stiffness": 400.0, "damping": 40.0,
+}
+BASE = {
+    "robot": {"name": "lwr4p", "q_guess": [0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0]},
+    "cameras": [{"name": "kinect", "eye": [2.2, 0.0, 1.6], "target": [-0.3, 0.0, 0.45]}],
+    "observer": {"calibration_s": 3.0},
+}
+
+
+def _scenario(pushes, duration, **extra):
+    return parse_scenario({**BASE, "name": "t", "duration": duration,
+                           "pushers": [{**HAND, "pushes": pushes}], **extra})
+
+
+def _push(link, contact, release, force, point=(0.0, 0.0, 0.07)):
+    return {"link": link, "point": list(point), "direction": [0.0, 1.0, 0.0],
+            "start": contact - 2.0, "contact": contact, "release": release,
+            "end": release + 1.5, "depth": 0.3, "max_force": force}
+
+
+@pytest.fixture(scope="module")
+def relax_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("relax")
+    sc = _scenario([_push("link3", 2.5, 5.0, 12.0)], 8.0)
+    metrics = run(sc, out, progress=False)
+    return out, metrics
+
+
+def test_light_push_on_link_3_is_relax_then_idle(relax_run):
+    out, m = relax_run
+    assert [s["state"] for s in m["states"]] == ["idle", "relax", "idle"]
+    assert m["detection.false_alarms"] == 0 and m["detection.missed"] == 0
+    assert m["localization.link_accuracy"] >= 0.95
+    assert m["localization.error_m_median"] <= 0.02
+    assert m["task.error_m_max_relax"] <= 0.005
+    assert m["task.error_m_max_idle"] <= 0.001
+
+
+def test_outputs_are_written(relax_run):
+    out, m = relax_run
+    saved = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "detection.delay_ms_median", "detection.false_alarms", "detection.missed",
+        "localization.error_m_median", "localization.error_m_p95", "localization.link_accuracy",
+        "force.error_n_median", "force.rel_error_median", "task.error_m_max_idle",
+        "task.error_m_max_relax", "states", "timing.contact_ms_median",
+        "timing.control_ms_median", "timing.realtime_factor",
+    ):
+        assert key in saved, key
+    log = np.load(out / "log.npz")
+    n = log["t"].size
+    assert n == 1600  # 8 s at 200 Hz
+    for key, shape in (("q", (n, 7)), ("dq", (n, 7)), ("dq_cmd", (n, 7)), ("tau", (n, 7)),
+                       ("r", (n, 7)), ("force_est", (n, 3)), ("force_true", (n, 3)),
+                       ("point_est", (n, 3)), ("point_true", (n, 3)), ("x", (n, 3)),
+                       ("x_d", (n, 3)), ("admittance_error", (n, 3)), ("state", (n,)),
+                       ("link_est", (n,)), ("link_true", (n,))):
+        assert log[key].shape == shape, key
+    assert (out / "fig5.png").stat().st_size > 20_000
+    assert (out / "snapshots.png").stat().st_size > 20_000
+    assert [s["state"] for s in saved["snapshots"]] == ["relax", "relax", "idle"]
+
+
+def test_strong_push_aborts_and_resumes():
+    sc = _scenario([_push("link3", 2.5, 4.5, 35.0)], 9.0)
+    res = run_scenario(sc, progress=False)
+    states = res.log["state"]
+    names = ["idle", "relax", "abort", "safe_stop"]
+    seq = [names[s] for i, s in enumerate(states) if i == 0 or s != states[i - 1]]
+    assert "abort" in seq and seq[-1] == "idle", seq
+    assert "safe_stop" not in seq, seq
+    # the task resumed: the end effector tracks again at the end
+    assert res.log["task_error"][-50:].max() < 0.002
+
+
+def test_same_seed_same_run():
+    sc = _scenario([_push("link3", 1.0, 1.6, 12.0)], 1.8)
+    a = run_scenario(sc, progress=False).log
+    b = run_scenario(sc, progress=False).log
+    for key in ("q", "tau", "r", "force_est", "point_est", "state"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
