@@ -12,6 +12,11 @@ if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
     _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
+# numba's OpenMP threads must not spin-wait: on a small shared machine a spinning worker steals
+# the core the other one needs, and a 1 ms kernel takes 30 ms. libgomp reads this when loaded
+# (pinocchio/scipy load it early), so it is set here. An explicit value is respected.
+_os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
 from coexist.errors import CoexistError  # noqa: E402
 
 __version__ = "0.1.0"

@@ -107,6 +107,7 @@ def machine_info() -> dict[str, object]:
 def _load_all() -> None:
     # importing a stage's bench module registers its benchmarks
     import coexist.control.bench  # noqa: F401
+    import coexist.depth.bench  # noqa: F401
     import coexist.observer.bench  # noqa: F401
     import coexist.robot.bench  # noqa: F401
 

@@ -66,6 +66,11 @@ class BackendError(CoexistError):
     """A requested compute backend is not installed; the message names the extra to install."""
 
 
+class StaleDataError(CoexistError):
+    """Data asked for at a time the buffer no longer (or does not yet) hold, e.g. a depth frame
+    older than the joint history; the message gives the time asked for and the span held."""
+
+
 def check_vector(name: str, value: object, size: int, unit: str = "") -> None:
     """Raise :class:`InputError` unless ``value`` is a finite float vector of length ``size``."""
     import numpy as np

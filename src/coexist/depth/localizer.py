@@ -58,6 +58,7 @@ class ContactPoint:
             depth (no occlusion rule), to the link's real surface [m]. It ranks candidates of
             equal ``distance``: an obstacle in front of the robot gives 0 to every pixel it
             hides, the link it really touches is the one nearest to what the sensor saw.
+            NaN when there was a single candidate (not computed).
         pixel: (u, v) robot pixel it came from [px].
         camera: name of the camera that saw it.
         obstacle_position: (3,) world position of the nearest obstacle pixel, at the depth the
@@ -140,6 +141,10 @@ class ContactLocalizer:
         history: joint history used to find the configuration at a frame's time.
         cell: mesh simplification cell of the padded meshes [m] (see VirtualRenderer).
         renderer: a prepared VirtualRenderer (overrides padding, cell, backend of the render).
+        label_surface: also render the unpadded robot when filtering, so the label image
+            tells robot from shadow by the real surface (else by ``RobotFilter.rim_tol``
+            behind the padded one; ``d_f`` is the same either way). Off by default: it costs a
+            third render per frame.
         tie_tol: robot pixels connected to the nearest one whose distance is within this of
             its are one contact patch, averaged into one point [m] (Remark 2).
     """
@@ -158,6 +163,7 @@ class ContactLocalizer:
         cell: float = 0.01,
         renderer: VirtualRenderer | None = None,
         tie_tol: float = 0.005,
+        label_surface: bool = False,
     ) -> None:
         self.backend = get_backend(backend)
         self.renderer = renderer or VirtualRenderer(
@@ -170,6 +176,7 @@ class ContactLocalizer:
         self.d_th = float(d_th)
         self.fuse_radius = float(fuse_radius)
         self.tie_tol = float(tie_tol)
+        self.label_surface = bool(label_surface)
         self._tie_radius_px = 40
         self.filter_ = robot_filter or RobotFilter(self.backend)
         self.history = history
@@ -211,7 +218,7 @@ class ContactLocalizer:
                     "filter() needs q_frame or a JointHistory (ContactLocalizer(history=...))"
                 )
             q_frame = self.history.at(frame.t)
-        virtual = self.renderer.render(q_frame, frame.camera, surface=True)
+        virtual = self.renderer.render(q_frame, frame.camera, surface=self.label_surface)
         filtered = self.filter_.apply(frame, virtual)
         self._filtered[frame.camera.name] = filtered
         return filtered, virtual
@@ -345,7 +352,7 @@ class ContactLocalizer:
         seeds = [flat]
         if best < self.d_th:
             seeds = self._regions(di)
-        return [self._point(q, di, s) for s in seeds]
+        return [self._point(q, di, s, rank=len(seeds) > 1) for s in seeds]
 
     def _regions(self, di: DistanceImage) -> list[int]:
         """Flat index of the nearest pixel of each connected under-threshold region per link."""
@@ -383,7 +390,9 @@ class ContactLocalizer:
         ys, xs = np.nonzero(lab == lab[y - y0, x - x0])
         return ys + y0, xs + x0
 
-    def _point(self, q: np.ndarray, di: DistanceImage, flat: int) -> ContactPoint:
+    def _point(
+        self, q: np.ndarray, di: DistanceImage, flat: int, rank: bool = True
+    ) -> ContactPoint:
         v = di.virtual
         cam = v.camera
         w = v.depth.shape[1]
@@ -402,9 +411,7 @@ class ContactLocalizer:
         # to this link's real surface (ranks candidates of equal distance)
         o_meas = cam.back_project(ox, oy, df)
         near = int(np.argmin(np.linalg.norm(o_meas - p_rob, axis=1)))
-        direct_d = np.linalg.norm(
-            o_meas[near] - self.renderer.surface_point(q, link, o_meas[near])
-        )
+        direct_d = np.linalg.norm(o_meas[near] - self.renderer.surface_point(q, link, o_meas[near]))
         position = self.renderer.surface_point(q, link, p_obst)
         J = self.robot.contact_jacobian(q, link, position)
         return ContactPoint(

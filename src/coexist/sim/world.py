@@ -296,8 +296,10 @@ class World:
         c.resolution = [k.width, k.height]
         c.sensor_size = [k.width, k.height]  # 1 "unit" per pixel: focal lengths in pixels
         c.focal_length = [k.fx, k.fy]
-        # MuJoCo's principal point is measured from the image centre
-        c.principal_length = [k.cx - (k.width - 1) / 2, (k.height - 1) / 2 - k.cy]
+        # MuJoCo's principal point is measured from the image centre, both axes pointing
+        # towards the image origin (checked pixel-exact against coexist's own rasteriser in
+        # tests/sim/test_sensors.py)
+        c.principal_length = [(k.width - 1) / 2 - k.cx, (k.height - 1) / 2 - k.cy]
 
     # ----------------------------------------------------------------- state
     def home_configuration(self) -> np.ndarray:

@@ -1,0 +1,107 @@
+"""DistanceImage: depth-space distances from the robot's pixels to the obstacles (SPEC section 3).
+
+For every visible pixel ``P = (u_v, v_v, d_v)`` of a candidate link and every obstacle pixel
+``O = (u_f, v_f, d_f)`` in P's surveillance window (the image of a cube of side ``2 rho``
+centred at P, half-size ``ceil(rho f / (d_v - rho))`` [px]; the paper's printed width is half
+of that, SPEC section 3), with ``d_f := d_v`` when ``d_f < d_v`` (an obstacle in front of the
+robot is assumed to reach back to it)::
+
+    v_x = ((u_f - c_x) d_f - (u_v - c_x) d_v) / f_x
+    v_y = ((v_f - c_y) d_f - (v_v - c_y) d_v) / f_y
+    v_z = d_f - d_v,        d(O, P) = |v|
+
+Each robot pixel keeps its nearest obstacle pixel (Flacco et al., ICRA 2012).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from coexist.depth.backends import Backend, get_backend
+from coexist.depth.filter import FilteredFrame
+from coexist.depth.virtual import VirtualImage
+from coexist.errors import InputError
+
+#: Default half-side of the surveillance cube [m] (the paper's rho).
+DEFAULT_RHO = 0.10
+
+
+@dataclass(frozen=True, eq=False)
+class DistanceImage:
+    """Per robot pixel, the distance to the nearest obstacle pixel.
+
+    Attributes:
+        distance: (H, W) float32 [m]; +inf where the pixel is not a candidate robot pixel or no
+            obstacle lies in its window.
+        nearest: (H, W) int32 flat index ``row * W + col`` of the nearest obstacle pixel, -1
+            none.
+        virtual: the robot image the distances are from.
+        filtered: the filtered frame the obstacles are from.
+        rho: half-side of the surveillance cube [m].
+        seconds: time spent [s].
+    """
+
+    distance: np.ndarray  # (H, W) float32 [m]
+    nearest: np.ndarray  # (H, W) int32
+    virtual: VirtualImage
+    filtered: FilteredFrame
+    rho: float
+    seconds: float = 0.0
+
+    @property
+    def min_distance(self) -> float:
+        """The smallest distance [m] (inf: no obstacle near any candidate pixel)."""
+        return float(self.distance.min()) if self.distance.size else float("inf")
+
+    def obstacle_depth(self, flat_index: int, robot_depth: float) -> float:
+        """Depth used for obstacle pixel ``flat_index`` against a robot pixel at
+        ``robot_depth`` [m]: its filtered depth, or the robot's when it is in front."""
+        return max(float(self.filtered.depth.flat[flat_index]), float(robot_depth))
+
+
+def depth_distances(
+    virtual: VirtualImage,
+    filtered: FilteredFrame,
+    candidate: np.ndarray,
+    rho: float = DEFAULT_RHO,
+    backend: str | Backend | None = None,
+) -> DistanceImage:
+    """Distances from the candidate links' pixels of ``virtual`` to the obstacles of ``filtered``.
+
+    Args:
+        virtual: the padded robot at the current configuration.
+        filtered: a frame of the same camera with the robot removed (maybe at an older q).
+        candidate: (L,) bool over ``virtual.link_names``: links whose pixels count.
+        rho: half-side of the surveillance cube [m], > 0.
+    """
+    t0 = time.perf_counter()
+    if not rho > 0:
+        raise InputError(f"rho must be a positive length [m], got {rho}")
+    if virtual.depth.shape != filtered.depth.shape or virtual.camera.name != filtered.camera.name:
+        raise InputError(
+            f"virtual image ({virtual.camera.name!r}, {virtual.depth.shape}) and filtered frame "
+            f"({filtered.camera.name!r}, {filtered.depth.shape}) are not of the same camera"
+        )
+    cand = np.ascontiguousarray(candidate, dtype=np.bool_)
+    if cand.shape != (len(virtual.link_names),):
+        raise InputError(
+            f"candidate must be a bool mask over the {len(virtual.link_names)} links "
+            f"{virtual.link_names}, got shape {cand.shape}"
+        )
+    k = virtual.camera.intrinsics
+    dist, arg = get_backend(backend).distances(
+        virtual.depth,
+        virtual.link_id,
+        cand,
+        filtered.depth,
+        float(filtered.max_depth),
+        float(k.fx),
+        float(k.fy),
+        float(k.cx),
+        float(k.cy),
+        float(rho),
+    )
+    return DistanceImage(dist, arg, virtual, filtered, float(rho), time.perf_counter() - t0)

@@ -1,0 +1,307 @@
+"""VirtualRenderer: the robot's own depth image, seen by the camera at configuration q (eq. 8).
+
+The link meshes of the robot's description (any URDF's, see
+:attr:`coexist.robot.description.RobotDescription.geometry`) are enlarged along their vertex
+normals by a per-link padding (the paper's ~3 cm) and z-buffered with coexist's own rasteriser
+(:mod:`coexist.depth.backends`) into a padded depth image ``d_v`` and a link-id image; the
+unpadded meshes give the robot's real surface depth, used to label pixels and to put a contact
+point on the real surface (:meth:`VirtualRenderer.surface_point`).
+
+Meshes may be simplified for speed by vertex clustering (``cell`` [m]); the padded shell is
+built on the full mesh first, so its normals are those of the real surface.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from coexist.depth.backends import Backend, get_backend
+from coexist.depth.camera import Camera
+from coexist.errors import InputError, UnknownNameError
+from coexist.robot.description import LinkGeometry, RobotDescription
+from coexist.robot.mesh import TriMesh, offset_along_normals
+from coexist.robot.model import RobotModel
+
+#: Default padding of every link [m] (the paper enlarges the CAD model by about 3 cm).
+DEFAULT_PADDING = 0.03
+
+
+@dataclass(frozen=True, eq=False)
+class VirtualImage:
+    """The virtual robot seen by one camera at one configuration.
+
+    Attributes:
+        depth: (H, W) float32 depth of the padded robot [m], +inf where there is no robot (so
+            that the filter rule ``d_r < d_v`` holds off the robot).
+        link_id: (H, W) int16 index into ``link_names`` of the padded link seen, -1 none.
+        surface: (H, W) float32 depth of the unpadded (real) surface [m], +inf none; None when
+            not rendered.
+        surface_id: (H, W) int16 link index of the unpadded surface, -1 none; None likewise.
+        camera: the camera.
+        q: (n,) configuration rendered [rad].
+        link_names: names of the link indices.
+        seconds: time spent rendering [s].
+    """
+
+    depth: np.ndarray  # (H, W) float32 [m]
+    link_id: np.ndarray  # (H, W) int16
+    surface: np.ndarray | None  # (H, W) float32 [m]
+    surface_id: np.ndarray | None  # (H, W) int16
+    camera: Camera
+    q: np.ndarray  # (n,)
+    link_names: tuple[str, ...]
+    seconds: float = 0.0
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(H, W) bool: pixels covered by the padded robot."""
+        return self.link_id >= 0
+
+
+def simplify(mesh: TriMesh, cell: float) -> TriMesh:
+    """Vertex-clustering simplification: vertices in one ``cell`` [m] grid cell merge.
+
+    The result is a mesh whose vertices are the mean of each cell's vertices; faces that
+    collapse are dropped. Surface error is at most about ``cell`` (half a cell typically).
+    """
+    if cell <= 0:
+        return mesh
+    v = mesh.vertices
+    key = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    nv = len(counts)
+    centre = np.zeros((nv, 3))
+    np.add.at(centre, inverse, v)
+    centre /= counts[:, None]
+    f = inverse[mesh.faces]
+    keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+    f = f[keep]
+    # drop duplicates (same corner set and orientation)
+    rot = np.argmin(f, axis=1)
+    canon = np.stack([np.roll(row, -r) for row, r in zip(f, rot, strict=True)]) if len(f) else f
+    _, first = np.unique(canon, axis=0, return_index=True)
+    f = f[np.sort(first)]
+    used = np.unique(f)
+    remap = np.full(nv, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return TriMesh(centre[used], remap[f].astype(np.int32))
+
+
+def closest_points_on_triangles(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
+    """(F, 3) closest point to ``p`` (3,) [m] on each triangle of ``tris`` (F, 3, 3).
+
+    Ericson, Real-Time Collision Detection, 5.1.5 (Voronoi regions of the triangle).
+    """
+    a, b, c = tris[:, 0], tris[:, 1], tris[:, 2]
+    ab, ac = b - a, c - a
+    ap, bp, cp = p - a, p - b, p - c
+
+    def dot(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.einsum("ij,ij->i", x, y)
+
+    d1, d2 = dot(ab, ap), dot(ac, ap)
+    d3, d4 = dot(ab, bp), dot(ac, bp)
+    d5, d6 = dot(ab, cp), dot(ac, cp)
+    va = d3 * d6 - d5 * d4
+    vb = d5 * d2 - d1 * d6
+    vc = d1 * d4 - d3 * d2
+    with np.errstate(divide="ignore", invalid="ignore"):
+        den = va + vb + vc
+        v = np.where(den != 0, vb / den, 0.0)
+        w = np.where(den != 0, vc / den, 0.0)
+        out = a + ab * v[:, None] + ac * w[:, None]  # inside the face
+        t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        m = (va <= 0) & (d4 - d3 >= 0) & (d5 - d6 >= 0)
+        out = np.where(m[:, None], b + (c - b) * np.nan_to_num(t_bc)[:, None], out)
+        t_ac = d2 / (d2 - d6)
+        m = (vb <= 0) & (d2 >= 0) & (d6 <= 0)
+        out = np.where(m[:, None], a + ac * np.nan_to_num(t_ac)[:, None], out)
+        t_ab = d1 / (d1 - d3)
+        m = (vc <= 0) & (d1 >= 0) & (d3 <= 0)
+        out = np.where(m[:, None], a + ab * np.nan_to_num(t_ab)[:, None], out)
+    out = np.where(((d6 >= 0) & (d5 <= d6))[:, None], c, out)
+    out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, out)
+    out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, out)
+    return out
+
+
+class _MeshSet:
+    """Meshes packed for the kernels: vertices per transform index, faces with ids."""
+
+    def __init__(self, pieces: Sequence[tuple[int, TriMesh]]) -> None:
+        verts, vtf, faces, fid = [], [], [], []
+        base = 0
+        for k, m in pieces:
+            verts.append(m.vertices)
+            vtf.append(np.full(len(m.vertices), k, dtype=np.int64))
+            faces.append(m.faces.astype(np.int64) + base)
+            fid.append(np.full(len(m.faces), k, dtype=np.int16))
+            base += len(m.vertices)
+        self.verts = np.ascontiguousarray(np.concatenate(verts), dtype=np.float64)
+        self.vtf = np.concatenate(vtf)
+        self.faces = np.ascontiguousarray(np.concatenate(faces))
+        self.fid = np.concatenate(fid)
+
+    @property
+    def n_faces(self) -> int:
+        return len(self.faces)
+
+
+def render_meshes(
+    meshes: Sequence[TriMesh],
+    poses: Sequence[np.ndarray] | np.ndarray,
+    camera: Camera,
+    backend: str | Backend | None = None,
+    znear: float = 0.05,
+    cull: bool = True,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Z-buffer arbitrary meshes placed at world ``poses`` (4, 4) [m] (analytic scenes, tests).
+
+    ``cull`` skips faces seen from behind (right for closed, outward-wound meshes; pass False
+    for open ones, e.g. a single plane seen from either side).
+
+    Returns:
+        (H, W) float32 depth [m] (+inf: nothing) and (H, W) int16 index of the mesh seen (-1).
+    """
+    if len(meshes) != len(poses):
+        raise InputError(f"{len(meshes)} meshes but {len(poses)} poses")
+    be = get_backend(backend)
+    ms = _MeshSet(list(enumerate(meshes)))
+    Tcw = camera.world_to_camera
+    tfs = np.ascontiguousarray(np.stack([(Tcw @ np.asarray(T, float))[:3] for T in poses]))
+    k = camera.intrinsics
+    return be.render(
+        ms.verts,
+        ms.vtf,
+        tfs,
+        ms.faces,
+        ms.fid,
+        k.fx,
+        k.fy,
+        k.cx,
+        k.cy,
+        k.height,
+        k.width,
+        znear,
+        cull,
+    )
+
+
+class VirtualRenderer:
+    """Renders the robot, padded and unpadded, from a camera at a configuration.
+
+    Args:
+        robot: the robot model (its base pose places the robot in the world) or a description.
+        padding: enlargement along the surface normals [m], one value or per link name
+            (links not named get :data:`DEFAULT_PADDING`).
+        backend: kernel backend name (``"numpy"``, ``"numba"``, ``"cuda"``; None: default).
+        cell: vertex-clustering cell of the rendered meshes [m] (0: keep the full meshes);
+            :meth:`surface_point` always uses the full unpadded meshes.
+        geometry: link surfaces to use instead of the description's (e.g. other CAD meshes).
+        znear: faces with a vertex nearer than this to the camera are skipped [m].
+        cull: skip faces seen from behind (halves the work; right for closed meshes wound
+            outward, as coexist's meshes are; pass False for open or inconsistently wound ones).
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel | RobotDescription,
+        padding: float | Mapping[str, float] = DEFAULT_PADDING,
+        backend: str | Backend | None = None,
+        cell: float = 0.0,
+        geometry: Sequence[LinkGeometry] | None = None,
+        znear: float = 0.05,
+        cull: bool = True,
+    ) -> None:
+        self.robot = robot if isinstance(robot, RobotModel) else RobotModel(robot)
+        self.backend = get_backend(backend)
+        geometry = tuple(self.robot.description.geometry if geometry is None else geometry)
+        model_links = self.robot.link_names
+        names = [ln for ln in model_links if any(g.link == ln for g in geometry)]
+        if not names:
+            have = sorted({g.link for g in geometry})
+            raise InputError(
+                f"{self.robot.name}: none of the geometry's links ({have}) is a link of the "
+                f"model ({', '.join(model_links)})"
+            )
+        self.link_names: tuple[str, ...] = tuple(names)
+        self.link_index = {n: i for i, n in enumerate(self.link_names)}
+        pad = dict(padding) if isinstance(padding, Mapping) else {}
+        for ln in pad:
+            if ln not in model_links:
+                raise UnknownNameError("link", ln, model_links)
+        default = DEFAULT_PADDING if isinstance(padding, Mapping) else float(padding)
+        self.padding = {n: float(pad.get(n, default)) for n in self.link_names}
+        self.znear = float(znear)
+        self.cull = bool(cull)
+        padded, surface = [], []
+        self._surface_tris: dict[str, np.ndarray] = {}
+        for g in geometry:
+            if g.link not in self.link_index:
+                continue  # e.g. a link the model reduced away (the Panda's hand)
+            k = self.link_index[g.link]
+            m = g.mesh.transformed(g.placement)  # in the link frame
+            p = self.padding[g.link]
+            padded.append((k, simplify(offset_along_normals(m, p) if p else m, cell)))
+            surface.append((k, simplify(m, cell)))
+            tris = m.vertices[m.faces]
+            old = self._surface_tris.get(g.link)
+            self._surface_tris[g.link] = tris if old is None else np.concatenate([old, tris])
+        # bounding spheres of the faces, to visit few of them per surface_point query
+        self._tri_centre = {n: t.mean(axis=1) for n, t in self._surface_tris.items()}
+        self._tri_radius = {
+            n: np.linalg.norm(t - self._tri_centre[n][:, None], axis=2).max(axis=1)
+            for n, t in self._surface_tris.items()
+        }
+        self._padded = _MeshSet(padded)
+        self._surface = _MeshSet(surface)
+
+    @property
+    def n_faces(self) -> tuple[int, int]:
+        """Faces drawn per image: (padded, unpadded)."""
+        return self._padded.n_faces, self._surface.n_faces
+
+    def _transforms(self, q: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray]:
+        poses = self.robot.link_poses(q, self.link_names)  # (L, 4, 4) world
+        tfs = np.ascontiguousarray((camera.world_to_camera @ poses)[:, :3])
+        return poses, tfs
+
+    def render(self, q: np.ndarray, camera: Camera, surface: bool = True) -> VirtualImage:
+        """The virtual images at ``q`` [rad] seen by ``camera`` (``surface``: also unpadded)."""
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera must be a coexist Camera, got {type(camera).__name__}")
+        _, tfs = self._transforms(q, camera)
+        k = camera.intrinsics
+        args = (k.fx, k.fy, k.cx, k.cy, k.height, k.width, self.znear, self.cull)
+        p = self._padded
+        depth, ids = self.backend.render(p.verts, p.vtf, tfs, p.faces, p.fid, *args)
+        sd = sid = None
+        if surface:
+            s = self._surface
+            sd, sid = self.backend.render(s.verts, s.vtf, tfs, s.faces, s.fid, *args)
+        return VirtualImage(
+            depth, ids, sd, sid, camera, q.copy(), self.link_names, time.perf_counter() - t0
+        )
+
+    def surface_point(self, q: np.ndarray, link: str, point: np.ndarray) -> np.ndarray:
+        """(3,) the point of ``link``'s real (unpadded, full-resolution) surface nearest to the
+        world ``point`` [m] at configuration ``q`` [rad]."""
+        if link not in self._surface_tris:
+            raise UnknownNameError("link with geometry", link, self.link_names)
+        T = self.robot.link_pose(q, link)
+        local = T[:3, :3].T @ (np.asarray(point, float) - T[:3, 3])
+        tris = self._surface_tris[link]
+        # a face can hold the nearest point only if its bounding sphere comes closer than the
+        # nearest face centre (an upper bound on the distance)
+        dc = np.linalg.norm(self._tri_centre[link] - local, axis=1)
+        near = dc - self._tri_radius[link] <= dc.min()
+        cand = closest_points_on_triangles(local, tris[near])
+        best = cand[np.argmin(np.einsum("ij,ij->i", cand - local, cand - local))]
+        return T[:3, :3] @ best + T[:3, 3]

@@ -1,0 +1,83 @@
+"""The simulated Kinect V2: MuJoCo's depth agrees with coexist's rasteriser pixel for pixel
+(camera model), the noise model's statistics, timestamps at 30 Hz."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coexist  # noqa: F401  (MUJOCO_GL before mujoco)
+from coexist.depth.virtual import VirtualRenderer
+from coexist.robot import load_description
+from coexist.sim.sensors import KinectNoise, SimulatedKinect
+from coexist.sim.world import World
+
+
+@pytest.fixture(scope="module")
+def world() -> World:
+    return World(load_description("lwr4p"), q0=np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0]))
+
+
+def test_mujoco_depth_matches_our_rasteriser(world: World) -> None:
+    import mujoco
+
+    q = world.joint_state().q
+    with SimulatedKinect(world, noise=KinectNoise.off()) as k:
+        opt = mujoco.MjvOption()
+        opt.geomgroup[0] = 0  # robot only (group 1)
+        d = k._renderer.depth(world.data, k.camera.name, opt)
+    v = VirtualRenderer(world.robot, padding=0.0, cell=0.0).render(q, world.cameras[0])
+    mj, ours = d < 4.0, np.isfinite(v.depth)
+    assert ours.sum() > 1000
+    assert (mj ^ ours).sum() <= 0.002 * ours.sum()  # same pixels (principal point, focal)
+    both = mj & ours
+    assert np.percentile(np.abs(d[both] - v.depth[both]), 99) < 1e-3
+
+
+def test_noise_statistics_range_and_quantisation(world: World) -> None:
+    with SimulatedKinect(world, seed=3) as k:
+        exact = k.exact_depth()
+        near, far = k.camera.intrinsics.near, k.camera.intrinsics.far
+        frames = [k.capture().depth for _ in range(8)]
+    inr = (exact >= near) & (exact <= far)
+    assert all(np.all(f[~inr] == 0) for f in frames)  # out of range -> 0
+    f = frames[0]
+    valid = f > 0
+    np.testing.assert_allclose(f[valid] * 1000, np.rint(f[valid] * 1000), atol=2e-3)  # 1 mm
+    # Gaussian noise of sigma0 + sigma2 z^2 on flat, non-edge pixels
+    stack = np.stack(frames)
+    good = inr & np.all(stack > 0, axis=0)
+    pad = np.pad(exact, 1, mode="edge")
+    flat = (
+        np.max(
+            np.abs(
+                np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]]) - exact
+            ),
+            axis=0,
+        )
+        < 0.01
+    )
+    sel = good & flat & (exact > 2.0) & (exact < 2.6)
+    err = (stack[:, sel] - exact[sel]).ravel()
+    z = float(np.median(exact[sel]))
+    want = 0.0015 + 0.0015 * z * z
+    assert np.std(err) == pytest.approx(want, rel=0.1)
+    missing = 1 - np.mean(stack[:, inr & flat] > 0)
+    assert 0.0005 < missing < 0.01
+    # seedable
+    with SimulatedKinect(world, seed=3) as a, SimulatedKinect(world, seed=3) as b:
+        np.testing.assert_array_equal(a.capture().depth, b.capture().depth)
+
+
+def test_frames_at_30_hz_with_timestamps(world: World) -> None:
+    world.reset(world.joint_state().q)
+    with SimulatedKinect(world, noise=KinectNoise.off()) as k:
+        times = []
+        for _ in range(200):  # 200 control periods of 5 ms = 1 s
+            f = k.poll()
+            if f is not None:
+                times.append(f.t)
+                assert f.depth.dtype == np.float32 and f.camera.name == "kinect"
+            world.step_control_period()
+    assert len(times) == 30
+    np.testing.assert_allclose(np.diff(times), 1 / 30, atol=0.005)
