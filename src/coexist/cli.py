@@ -7,8 +7,12 @@ import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from coexist.errors import CoexistError
+
+if TYPE_CHECKING:
+    from coexist.logs import JointLog
 
 
 def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
@@ -28,12 +32,11 @@ def _write_json(path: str | None, payload: dict[str, object]) -> None:
 
 
 def cmd_check_model(args: argparse.Namespace) -> int:
-    from coexist.logs import load_joint_log
     from coexist.robot import load_robot
     from coexist.robot.check import check_model
 
     robot = load_robot(args.robot, friction=None if args.no_friction else "default")
-    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    log = _load_log(args, robot.n)
     res = check_model(robot, log, with_friction=not args.no_friction)
     print(
         f"{log.source}: {log.n_samples} samples, robot {robot.name}, friction "
@@ -51,15 +54,11 @@ def cmd_check_model(args: argparse.Namespace) -> int:
 
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
-    from coexist.logs import load_joint_log
     from coexist.observer import calibrate
     from coexist.robot import load_robot
 
     robot = load_robot(args.robot)
-    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
-    if args.samples:
-        a, _, b = args.samples.partition(":")
-        log = log.slice(int(a or 0), int(b or log.n_samples))
+    log = _load_log(args, robot.n)
     th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
     print(
         f"{log.source}: {log.n_samples} contact-free samples, K_I = {args.gain} 1/s, "
@@ -81,16 +80,12 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 
 def cmd_detect(args: argparse.Namespace) -> int:
-    from coexist.logs import load_joint_log
     from coexist.observer import CollisionDetector, MomentumObserver, Thresholds, detect_events
     from coexist.robot import load_robot
 
     robot = load_robot(args.robot)
     th = Thresholds.load(args.thresholds, n_joints=robot.n)
-    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
-    if args.samples:
-        a, _, b = args.samples.partition(":")
-        log = log.slice(int(a or 0), int(b or log.n_samples))
+    log = _load_log(args, robot.n)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     t = log.t - log.t[0]
@@ -146,14 +141,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="coexist", description=__doc__)
-    sub = p.add_subparsers(dest="command", required=True)
-
-    c = sub.add_parser("check-model", help="inverse dynamics of a recorded motion vs its torques")
+def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
+    """The arguments every command that reads a joint log takes."""
     c.add_argument("log", help=".npz or .csv joint log")
     c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
-    c.add_argument("--json", help="write the per-joint RMS (key rms_nm) to this file")
+    c.add_argument("--json", help=json_help)
     c.add_argument(
         "--key",
         action="append",
@@ -161,6 +153,25 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="SIGNAL=NAME",
         help="map a signal (t, q, dq, ddq, tau) to the log's key; repeatable",
     )
+
+
+def _load_log(args: argparse.Namespace, n_joints: int) -> JointLog:
+    """The log named on the command line, mapped with --key and cut with --samples."""
+    from coexist.logs import load_joint_log
+
+    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=n_joints)
+    if getattr(args, "samples", None):
+        a, _, b = args.samples.partition(":")
+        log = log.slice(int(a or 0), int(b or log.n_samples))
+    return log
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="coexist", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+
+    c = sub.add_parser("check-model", help="inverse dynamics of a recorded motion vs its torques")
+    _log_arguments(c, "write the per-joint RMS (key rms_nm) to this file")
     c.add_argument("--no-friction", action="store_true", help="leave the friction model out")
     c.set_defaults(fn=cmd_check_model)
 
@@ -169,16 +180,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("detect", cmd_detect, "contact events in a log, with thresholds from calibrate"),
     ):
         c = sub.add_parser(name, help=helptext)
-        c.add_argument("log", help=".npz or .csv joint log")
-        c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
-        c.add_argument("--json", help="write the result to this file")
-        c.add_argument(
-            "--key",
-            action="append",
-            default=[],
-            metavar="SIGNAL=NAME",
-            help="map a signal (t, q, dq, ddq, tau) to the log's key; repeatable",
-        )
+        _log_arguments(c, "write the result to this file")
         c.add_argument("--samples", metavar="START:STOP", help="use only these samples")
         if name == "calibrate":
             c.add_argument("--gain", type=float, default=50.0, help="observer gain K_I [1/s]")

@@ -12,8 +12,14 @@ from coexist.experiments.runner import run_scenario
 from coexist.sim.scenario import parse_scenario
 
 HAND = {
-    "name": "hand", "shape": "capsule", "size": [0.045, 0.12], "axis": [0.0, 1.0, 0.0],
-    "park": [-0.3, -1.0, 0.65], "mass": 0.3, "stiffness": 400.0, "damping": 40.0,
+    "name": "hand",
+    "shape": "capsule",
+    "size": [0.045, 0.12],
+    "axis": [0.0, 1.0, 0.0],
+    "park": [-0.3, -1.0, 0.65],
+    "mass": 0.3,
+    "stiffness": 400.0,
+    "damping": 40.0,
 }
 BASE = {
     "robot": {"name": "lwr4p", "q_guess": [0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0]},
@@ -23,14 +29,29 @@ BASE = {
 
 
 def _scenario(pushes, duration, **extra):
-    return parse_scenario({**BASE, "name": "t", "duration": duration,
-                           "pushers": [{**HAND, "pushes": pushes}], **extra})
+    return parse_scenario(
+        {
+            **BASE,
+            "name": "t",
+            "duration": duration,
+            "pushers": [{**HAND, "pushes": pushes}],
+            **extra,
+        }
+    )
 
 
 def _push(link, contact, release, force, point=(0.0, 0.0, 0.07)):
-    return {"link": link, "point": list(point), "direction": [0.0, 1.0, 0.0],
-            "start": contact - 2.0, "contact": contact, "release": release,
-            "end": release + 1.5, "depth": 0.3, "max_force": force}
+    return {
+        "link": link,
+        "point": list(point),
+        "direction": [0.0, 1.0, 0.0],
+        "start": contact - 2.0,
+        "contact": contact,
+        "release": release,
+        "end": release + 1.5,
+        "depth": 0.3,
+        "max_force": force,
+    }
 
 
 @pytest.fixture(scope="module")
@@ -55,21 +76,42 @@ def test_outputs_are_written(relax_run):
     out, m = relax_run
     saved = json.loads((out / "metrics.json").read_text())
     for key in (
-        "detection.delay_ms_median", "detection.false_alarms", "detection.missed",
-        "localization.error_m_median", "localization.error_m_p95", "localization.link_accuracy",
-        "force.error_n_median", "force.rel_error_median", "task.error_m_max_idle",
-        "task.error_m_max_relax", "states", "timing.contact_ms_median",
-        "timing.control_ms_median", "timing.realtime_factor",
+        "detection.delay_ms_median",
+        "detection.false_alarms",
+        "detection.missed",
+        "localization.error_m_median",
+        "localization.error_m_p95",
+        "localization.link_accuracy",
+        "force.error_n_median",
+        "force.rel_error_median",
+        "task.error_m_max_idle",
+        "task.error_m_max_relax",
+        "states",
+        "timing.contact_ms_median",
+        "timing.control_ms_median",
+        "timing.realtime_factor",
     ):
         assert key in saved, key
     log = np.load(out / "log.npz")
     n = log["t"].size
     assert n == 1600  # 8 s at 200 Hz
-    for key, shape in (("q", (n, 7)), ("dq", (n, 7)), ("dq_cmd", (n, 7)), ("tau", (n, 7)),
-                       ("r", (n, 7)), ("force_est", (n, 3)), ("force_true", (n, 3)),
-                       ("point_est", (n, 3)), ("point_true", (n, 3)), ("x", (n, 3)),
-                       ("x_d", (n, 3)), ("admittance_error", (n, 3)), ("state", (n,)),
-                       ("link_est", (n,)), ("link_true", (n,))):
+    for key, shape in (
+        ("q", (n, 7)),
+        ("dq", (n, 7)),
+        ("dq_cmd", (n, 7)),
+        ("tau", (n, 7)),
+        ("r", (n, 7)),
+        ("force_est", (n, 3)),
+        ("force_true", (n, 3)),
+        ("point_est", (n, 3)),
+        ("point_true", (n, 3)),
+        ("x", (n, 3)),
+        ("x_d", (n, 3)),
+        ("admittance_error", (n, 3)),
+        ("state", (n,)),
+        ("link_est", (n,)),
+        ("link_true", (n,)),
+    ):
         assert log[key].shape == shape, key
     assert (out / "fig5.png").stat().st_size > 20_000
     assert (out / "snapshots.png").stat().st_size > 20_000

@@ -26,14 +26,26 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ({"task": {"type": "circle"}}, r"task.type: 'circle' unknown; choose from"),
         ({"task": {"speed": "fast"}}, r"task.speed: expected a number, got 'fast'"),
         ({"robot": {"q0": [0, 1]}, "duration": -1}, r"duration: must be > 0"),
-        ({"pushers": [{"name": "h", "pushes": [{"lnk": "link3"}]}]},
-         r"pushers\[0\].pushes\[0\].lnk: unknown key"),
-        ({"pushers": [{"name": "h", "pushes": [{"link": "link3", "start": 2, "contact": 1,
-                                                 "release": 3}]}]},
-         r"pushers\[0\].pushes\[0\]: need start < contact <= release < end"),
+        (
+            {"pushers": [{"name": "h", "pushes": [{"lnk": "link3"}]}]},
+            r"pushers\[0\].pushes\[0\].lnk: unknown key",
+        ),
+        (
+            {
+                "pushers": [
+                    {
+                        "name": "h",
+                        "pushes": [{"link": "link3", "start": 2, "contact": 1, "release": 3}],
+                    }
+                ]
+            },
+            r"pushers\[0\].pushes\[0\]: need start < contact <= release < end",
+        ),
         ({"pushers": [{"name": "h", "shape": "cone"}]}, r"pushers\[0\].shape: 'cone' unknown"),
-        ({"pushers": [{"name": "h", "shape": "box", "size": [0.1]}]},
-         r"pushers\[0\].size: a box needs 3 positive values"),
+        (
+            {"pushers": [{"name": "h", "shape": "box", "size": [0.1]}]},
+            r"pushers\[0\].size: a box needs 3 positive values",
+        ),
         ({"pushers": [{"pushes": []}]}, r"pushers\[0\]: missing required key\(s\) name"),
         ({"controller": {"k_x": 1.0}}, r"controller.k_x: unknown key; valid keys: "),
         ({"cameras": [{"name": "a"}, {"name": "a"}]}, r"cameras: names must be unique"),
@@ -58,8 +70,19 @@ def test_unknown_link_in_a_push_is_reported_with_the_valid_links():
     from coexist.experiments.runner import make_pushers
     from coexist.robot import load_robot
 
-    sc = parse_scenario({"pushers": [{"name": "h", "pushes": [
-        {"link": "link9", "start": 0.1, "contact": 1, "release": 2}]}]})
-    with pytest.raises(ConfigError, match=r"pushers\[0\].pushes\[0\].link: unknown link "
-                                          r"'link9'; available links: base, link1"):
+    sc = parse_scenario(
+        {
+            "pushers": [
+                {
+                    "name": "h",
+                    "pushes": [{"link": "link9", "start": 0.1, "contact": 1, "release": 2}],
+                }
+            ]
+        }
+    )
+    with pytest.raises(
+        ConfigError,
+        match=r"pushers\[0\].pushes\[0\].link: unknown link "
+        r"'link9'; available links: base, link1",
+    ):
         make_pushers(sc, load_robot("lwr4p"))

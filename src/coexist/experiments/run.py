@@ -25,7 +25,7 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     log = dict(res.log)
     log["link_names"] = np.array(res.link_names)
     log["state_names"] = np.array(["idle", "relax", "abort", "safe_stop"])
-    np.savez_compressed(out / "log.npz", **log)
+    np.savez_compressed(out / "log.npz", **log)  # type: ignore[arg-type]
     plot_fig5(res.log, out / "fig5.png", f"{res.scenario.name} (seed {res.scenario.seed})")
     plot_snapshots(res.snapshots, make_cameras(res.scenario)[0], out / "snapshots.png")
     return metrics

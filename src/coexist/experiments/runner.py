@@ -26,8 +26,8 @@ from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoi
 from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
-from coexist.experiments.vision import VisionPipeline
 from coexist.errors import CoexistError, ConfigError
+from coexist.experiments.vision import VisionPipeline
 from coexist.observer import CollisionDetector, MomentumObserver, estimate_force
 from coexist.robot import RobotModel, load_description
 from coexist.robot.description import RobotDescription
@@ -227,12 +227,24 @@ def run_scenario(
             empty = mujoco.MjData(world.model)
             mujoco.mj_copyData(empty, world.model, world.data)
         vision = VisionPipeline(
-            world.model, desc, world.robot.base_pose, cams, rates.pop(), knoise, sc.seed,
-            lc.padding, empty, backend,
+            world.model,
+            desc,
+            world.robot.base_pose,
+            cams,
+            rates.pop(),
+            knoise,
+            sc.seed,
+            lc.padding,
+            empty,
+            backend,
         )
         localizer = ContactLocalizer(
-            model, candidate_links=sc.robot.contact_links, padding=lc.padding, rho=lc.rho,
-            backend=backend, history=history,
+            model,
+            candidate_links=sc.robot.contact_links,
+            padding=lc.padding,
+            rho=lc.rho,
+            backend=backend,
+            history=history,
         )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         det = CollisionDetector(thresholds)

@@ -3,9 +3,9 @@
 A pusher is a free-floating carriage (three slide joints: it translates, it does not rotate,
 gravity is compensated) driven towards a scripted target by a spring-damper
 ``F = K (x_target - x) - D v`` that saturates to a constant push of ``F_max`` towards the target
-when ``K |x_target - x| > F_max``; it carries its contact body on a soft spring. Pressed against the robot, it pushes with whatever
-force the spring reaches, at most ``F_max``: contact forces arise from the interaction, like a
-person's push, not from a script.
+when ``K |x_target - x| > F_max``; it carries its contact body on a soft spring. Pressed against
+the robot, it pushes with whatever force the spring reaches, at most ``F_max``: contact forces
+arise from the interaction, like a person's push, not from a script.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from coexist.errors import ConfigError
+from coexist.sim.scenario import PushConfig
 from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
 
 SHAPES = ("sphere", "capsule", "box")
@@ -107,7 +108,7 @@ class PusherSpec:
         return np.array(w.position, float), w.max_force or self.max_force
 
 
-def _axis_quat(axis: Sequence[float]) -> np.ndarray:
+def _axis_quat(axis: Sequence[float] | np.ndarray) -> np.ndarray:
     """Quaternion turning +z onto ``axis``."""
     a = np.asarray(axis, dtype=float)
     a /= np.linalg.norm(a)
@@ -139,15 +140,22 @@ class Pusher:
                 name=f"{sp.name}/slide{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist()
             )
         carriage.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.01, 0, 0], mass=sp.mass, contype=0,
-            conaffinity=0, group=3,
+            type=mujoco.mjtGeom.mjGEOM_SPHERE,
+            size=[0.01, 0, 0],
+            mass=sp.mass,
+            contype=0,
+            conaffinity=0,
+            group=3,
         )
         body = carriage.add_body(name=sp.name, gravcomp=1.0)
         damping = 2.0 * np.sqrt(sp.compliance * sp.contact_mass)
         for i, ax in enumerate(np.eye(3)):
             body.add_joint(
-                name=f"{sp.name}/soft{i}", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=ax.tolist(),
-                stiffness=sp.compliance, damping=damping,
+                name=f"{sp.name}/soft{i}",
+                type=mujoco.mjtJoint.mjJNT_SLIDE,
+                axis=ax.tolist(),
+                stiffness=sp.compliance,
+                damping=damping,
             )
         gtype = {
             "sphere": mujoco.mjtGeom.mjGEOM_SPHERE,
@@ -157,10 +165,16 @@ class Pusher:
         size = list(sp.size) + [0.0] * (3 - len(sp.size))
         self.geom_name = f"{sp.name}/geom"
         body.add_geom(
-            name=self.geom_name, type=gtype, size=size, quat=_axis_quat(sp.axis).tolist(),
-            mass=sp.contact_mass, rgba=list(sp.rgba), friction=[sp.friction, 0.005, 0.0001],
+            name=self.geom_name,
+            type=gtype,
+            size=size,
+            quat=_axis_quat(sp.axis).tolist(),
+            mass=sp.contact_mass,
+            rgba=list(sp.rgba),
+            friction=[sp.friction, 0.005, 0.0001],
             solref=[sp.contact_timeconst, 1.0],
-            contype=OBSTACLE_CONTYPE, conaffinity=OBSTACLE_CONAFFINITY,
+            contype=OBSTACLE_CONTYPE,
+            conaffinity=OBSTACLE_CONAFFINITY,
         )
 
     def attach(self, world: World) -> None:
@@ -240,7 +254,7 @@ class LinkPusher(Pusher):
     standoff = 0.12  # [m]
     approach_s = 1.0  # time to close the stand-off distance [s]: a gentle touch, no impact
 
-    def __init__(self, spec: PusherSpec, park: np.ndarray, pushes: Sequence[object]) -> None:
+    def __init__(self, spec: PusherSpec, park: np.ndarray, pushes: Sequence[PushConfig]) -> None:
         super().__init__(spec)
         self.park = np.asarray(park, dtype=float)
         self.pushes = list(pushes)
@@ -256,14 +270,14 @@ class LinkPusher(Pusher):
         if sp.shape == "capsule":
             return sp.size[0] + sp.size[1] * abs(float(a @ d))
         # box: its x axis along ``axis`` (rotated from z as the geom is), half-extents size
-        R = np.empty(9)
-        mujoco.mju_quat2Mat(R, _axis_quat(a))
-        R = R.reshape(3, 3)
+        flat = np.empty(9)
+        mujoco.mju_quat2Mat(flat, _axis_quat(a))
+        R = flat.reshape(3, 3)
         return float(sum(h * abs(float(R[:, i] @ d)) for i, h in enumerate(sp.size)))
 
-    def _link_point(self, world: World, push: object) -> np.ndarray:
-        T = world.link_pose(push.link)  # type: ignore[attr-defined]
-        return T[:3, :3] @ np.asarray(push.point) + T[:3, 3]  # type: ignore[attr-defined]
+    def _link_point(self, world: World, push: PushConfig) -> np.ndarray:
+        T = world.link_pose(push.link)
+        return T[:3, :3] @ np.asarray(push.point) + T[:3, 3]
 
     def target_at(self, world: World) -> tuple[np.ndarray, float]:
         t = float(world.data.time)

@@ -40,8 +40,8 @@ class Renderer:
             raise RenderError(
                 f"no OpenGL context for offscreen rendering (MUJOCO_GL={backend}): {exc}. On a "
                 "machine without a display install Mesa's EGL (Debian: libegl1 libgl1-mesa-dri) "
-                "or OSMesa and set MUJOCO_GL=egl or MUJOCO_GL=osmesa before mujoco is first imported "
-                "(import coexist before mujoco does that when there is no display)"
+                "or OSMesa and set MUJOCO_GL=egl or MUJOCO_GL=osmesa before mujoco is first "
+                "imported (import coexist before mujoco does that when there is no display)"
             ) from exc
         self.width, self.height = width, height
 
