@@ -111,3 +111,61 @@ def test_pinocchio_sees_the_same_joint_count_as_the_urdf():
     desc = load_description("lwr4p")
     model = pin.buildModelFromXML(desc.urdf)
     assert model.nq == 7
+
+
+MJCF = """<mujoco model="arm3"><compiler angle="radian"/><worldbody>
+<body name="base"><geom type="cylinder" size="0.06 0.05" pos="0 0 0.05"/>
+ <body name="l1" pos="0 0 0.1"><joint name="j1" type="hinge" axis="0 0 1" range="-2 2"/>
+  <inertial pos="0.01 0 0.1" mass="1.5" diaginertia="0.02 0.02 0.003"/>
+  <geom type="capsule" fromto="0 0 0 0 0 0.25" size="0.045"/>
+  <body name="l2" pos="0 0 0.25"><joint name="j2" type="hinge" axis="0 1 0" range="-2 2"/>
+   <inertial pos="0 0.01 0.12" mass="1.0" diaginertia="0.01 0.012 0.002"/>
+   <geom type="box" size="0.03 0.03 0.12" pos="0 0 0.12"/>
+   <body name="l3" pos="0 0 0.25"><joint name="j3" type="slide" axis="0 0 1" range="0 0.1"/>
+    <inertial pos="0 0 0.03" mass="0.3" diaginertia="0.001 0.001 0.0005"/>
+    <geom type="sphere" size="0.04" pos="0 0 0.03"/>
+   </body></body></body></body></worldbody></mujoco>"""
+
+
+def test_mjcf_arm_loads_and_agrees_with_mujoco(tmp_path):
+    import mujoco
+
+    from coexist.robot import RobotModel
+    from coexist.sim.world import World
+
+    path = tmp_path / "arm3.xml"
+    path.write_text(MJCF)
+    desc = load_description(path)
+    assert desc.mjcf_path == path and desc.ee_frame == "l3"
+    assert {g.link for g in desc.geometry} == {"base", "l1", "l2", "l3"}
+    robot = RobotModel(desc)
+    assert robot.n == 3 and robot.joint_names == ("j1", "j2", "j3")
+    # dynamics against MuJoCo compiling the same file
+    m = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(m)
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q = rng.uniform([-1.5, -1.5, 0.0], [1.5, 1.5, 0.1])
+        dq = rng.normal(size=3)
+        d.qpos[:], d.qvel[:] = q, dq
+        mujoco.mj_forward(m, d)
+        M = np.zeros((3, 3))
+        mujoco.mj_fullM(m, d, M)
+        np.testing.assert_allclose(robot.mass_matrix(q), M, atol=1e-9)
+        np.testing.assert_allclose(robot.nonlinear_effects(q, dq), d.qfrc_bias, atol=1e-9)
+        np.testing.assert_allclose(
+            robot.link_pose(q, "l3")[:3, 3], d.xpos[m.body("l3").id], atol=1e-12
+        )
+    # and coexist's world can be built from it
+    with World(desc) as w:
+        assert w.n == 3
+
+
+def test_mjcf_with_a_free_joint_is_refused(tmp_path):
+    path = tmp_path / "free.xml"
+    path.write_text(
+        '<mujoco><worldbody><body name="b"><freejoint/><geom size="0.1"/></body>'
+        "</worldbody></mujoco>"
+    )
+    with pytest.raises(DescriptionError, match="is a mjJNT_FREE; supported joints: hinge, slide"):
+        load_description(path)

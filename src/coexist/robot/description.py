@@ -47,6 +47,7 @@ class RobotDescription:
             (e.g. the Panda's fingers), so that the model has only the arm's joints.
         contact_links: links that may be reported as in contact (the paper leaves out links 1-2).
         source: file the description came from, or ``"builtin"``.
+        mjcf_path: the MJCF file of a description read from MJCF (Pinocchio reads it directly).
     """
 
     name: str
@@ -58,3 +59,4 @@ class RobotDescription:
     contact_links: tuple[str, ...] | None = None
     source: str = "builtin"
     base_dir: Path | None = None
+    mjcf_path: Path | None = None  # set for an MJCF description (then ``urdf`` is empty)

@@ -41,10 +41,10 @@ def load_description(
     ee_frame: str | None = None,
     contact_links: Sequence[str] | None = None,
 ) -> RobotDescription:
-    """A built-in robot (``lwr4p``, ``panda``, ``panda_hand``) or a URDF file.
+    """A built-in robot (``lwr4p``, ``panda``, ``panda_hand``), a URDF or an MJCF file.
 
     Args:
-        robot: a built-in name or the path of a ``.urdf`` file.
+        robot: a built-in name or the path of a ``.urdf`` or MJCF (``.xml``) file.
         package_dirs: folders searched for ``package://NAME/...`` mesh paths (each folder
             either contains ``NAME/`` or is itself named ``NAME``).
         ee_frame: end-effector link of a URDF (default: the last link of the chain).
@@ -59,11 +59,10 @@ def load_description(
     if not path.is_file():
         raise DescriptionError(f"robot description {path} does not exist")
     text = path.read_text()
-    if "<mujoco" in text[:2000]:
-        raise DescriptionError(
-            f"{path} is MJCF; coexist builds its dynamic model from URDF. Convert it (e.g. with "
-            "MuJoCo's or another tool's exporter) and pass the URDF"
-        )
+    if "<mujoco" in text[:5000]:
+        from coexist.robot.mjcf import load_mjcf
+
+        return load_mjcf(path, ee_frame=ee_frame, contact_links=contact_links)
     root = urdflib.parse_xml(text, str(path))
     urdflib.check_joints(root, str(path))
     geometry = urdflib.read_geometry(

@@ -57,7 +57,10 @@ class RobotModel:
     ) -> None:
         self.description = description
         try:
-            full = pin.buildModelFromXML(description.urdf)
+            if description.mjcf_path is not None:
+                full = pin.buildModelFromMJCF(str(description.mjcf_path))
+            else:
+                full = pin.buildModelFromXML(description.urdf)
         except Exception as exc:  # pinocchio raises plain RuntimeError/ValueError
             raise DescriptionError(f"{description.name}: Pinocchio cannot read it ({exc})") from exc
         if description.locked_joints:
