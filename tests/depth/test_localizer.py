@@ -259,6 +259,18 @@ def test_multi_rate_multi_camera_and_several_contacts(scene: Scene) -> None:
     assert again.contact is not None and again.timings.filter == 0.0
     assert np.linalg.norm(again.contact.position - first.contact.position) < 0.03
     assert not np.array_equal(again.q, first.q)
+    # the fast step on one thread (the default) and on numba's threads: the same result, and
+    # the numpy backend's (no compiled shortcuts) the same points
+    teams = ContactLocalizer(w.robot, robot_filter=scene.loc.filter_, update_threads=None)
+    teams.set_filtered(loc.filtered_frames[frame.camera.name])
+    ref = ContactLocalizer(w.robot, robot_filter=scene.loc.filter_, backend="numpy")
+    ref.set_filtered(loc.filtered_frames[frame.camera.name])
+    for other in (teams.update(q2), ref.update(q2)):
+        assert other.min_distance == pytest.approx(again.min_distance, abs=1e-6)
+        assert [p.link for p in other.points] == [p.link for p in again.points]
+        for a, b in zip(other.points, again.points, strict=True):
+            np.testing.assert_allclose(a.position, b.position, atol=1e-6)
+            assert a.pixel == b.pixel
     # two cameras that see the same contact fuse into one point
     cam2 = Camera(KINECT_V2, look_at([1.8, 1.2, 0.9], [-0.2, 0.0, 0.55]), "kinect2")
     both = loc.localize(

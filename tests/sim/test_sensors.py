@@ -81,3 +81,72 @@ def test_frames_at_30_hz_with_timestamps(world: World) -> None:
             world.step_control_period()
     assert len(times) == 30
     np.testing.assert_allclose(np.diff(times), 1 / 30, atol=0.005)
+
+
+def test_noise_kernel_matches_numpy_reference(world: World) -> None:
+    from coexist.sim.sensors import _noise_kernel, apply_noise_numpy
+
+    kernel = _noise_kernel()
+    if kernel is None:
+        pytest.skip("numba not installed")
+    with SimulatedKinect(world, noise=KinectNoise.off()) as k:
+        exact = k.exact_depth()
+        near, far = k.camera.intrinsics.near, k.camera.intrinsics.far
+    # plus a synthetic image with sharp edges and values out of range
+    synth = np.full((60, 80), 2.0, np.float32)
+    synth[10:40, 20:50] = 1.2
+    synth[45:, :] = 9.0
+    synth[:5, :5] = 0.0
+    rng = np.random.default_rng(7)
+    for noise in (KinectNoise(), KinectNoise(flying=0.0, quantization=0.0), KinectNoise.off()):
+        for d in (exact, synth):
+            d32 = np.ascontiguousarray(d, np.float32)
+            draws = noise.draws(d32.shape, rng)
+            params = noise._params(near, far)
+            want = apply_noise_numpy(d32, *draws, noise.enabled, *params)
+            got = np.empty(d32.shape, np.float32)
+            kernel(d32, *draws, noise.enabled, *params, got)
+            np.testing.assert_array_equal(got, want)
+            assert got.dtype == np.float32
+    # apply() draws exactly these arrays from the generator; the result is the original
+    # all-NumPy implementation's, bit for bit
+    noise = KinectNoise()
+    a = noise.apply(exact, near, far, np.random.default_rng(11))
+    g = np.random.default_rng(11)
+    want = apply_noise_numpy(exact, *noise.draws(exact.shape, g), True, *noise._params(near, far))
+    np.testing.assert_array_equal(a, want)
+    np.testing.assert_array_equal(a, _original_noise(noise, exact, near, far, 11))
+    np.testing.assert_array_equal(
+        noise.apply(exact.astype(np.float64), near, far, np.random.default_rng(11)), a
+    )
+    # edge pixels: some fly (values strictly between the two sides), some are lost
+    edge_band = synth.copy()
+    outs = np.stack([noise.apply(edge_band, near, far, g) for _ in range(20)])
+    col = outs[:, 25, 19:21].ravel()  # the left edge of the near box (1.2 m vs 2.0 m)
+    assert np.any((col > 1.25) & (col < 1.95)) and np.any(col == 0)
+
+
+def _original_noise(noise: KinectNoise, depth: np.ndarray, near: float, far: float, seed: int):  # type: ignore[no-untyped-def]
+    """The noise model as first written (all NumPy, float64), to pin the fast one to it."""
+    rng = np.random.default_rng(seed)
+    d = np.asarray(depth, dtype=np.float64)
+    out = d.copy()
+    h, w = d.shape
+    pad = np.pad(d, 1, mode="edge")
+    nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
+    jump = np.abs(nbrs - d)
+    k = np.argmax(jump, axis=0)
+    edge = np.take_along_axis(jump, k[None], 0)[0] > noise.edge_threshold
+    other = np.take_along_axis(nbrs, k[None], 0)[0]
+    u = rng.random((h, w))
+    fly = edge & (u < noise.flying)
+    mix = rng.random((h, w))
+    out = np.where(fly, d + mix * (other - d), out)
+    out = out + rng.standard_normal((h, w)) * (noise.sigma0 + noise.sigma2 * out * out)
+    lost = (rng.random((h, w)) < noise.missing) | (
+        edge & ~fly & (u < noise.flying + noise.edge_missing)
+    )
+    out[lost] = 0.0
+    out = np.rint(out / noise.quantization) * noise.quantization
+    out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
+    return out.astype(np.float32)

@@ -1,5 +1,8 @@
 """The numba CPU kernels: the NumPy reference's arithmetic, parallel over image bands and rows.
 
+Each call runs on a team of :func:`team_size` threads (half of numba's by default, as the
+pipeline calls kernels from two threads at once).
+
 Every kernel computes what its twin in :mod:`coexist.depth._numpy_kernels` computes, with the
 same float64 expressions in the same order, so results match (tested). Writes never race: the
 rasteriser splits the image into horizontal bands (one thread owns a band and draws every face
@@ -9,6 +12,9 @@ that reaches it, in face order), the other kernels parallelise over rows.
 from __future__ import annotations
 
 import math
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
 
 import numba as nb
 import numpy as np
@@ -25,6 +31,31 @@ from coexist.depth._numpy_kernels import (
 
 #: A prime above any image height or band count: ``i -> (i * _SCATTER) % n`` is a permutation.
 _SCATTER = 7919
+
+
+def team_size() -> int:
+    """Threads one kernel call may use: ``COEXIST_NUMBA_THREADS`` when set, else half of numba's
+    threads (at least 1). The pipeline runs two kernel-calling threads at once (vision, and
+    localisation next to the control loop): two thread teams on all cores would oversubscribe
+    them, and OpenMP teams spin while they wait."""
+    env = os.environ.get("COEXIST_NUMBA_THREADS", "").strip()
+    if env:
+        return max(1, int(env))
+    return max(1, int(getattr(nb.config, "NUMBA_NUM_THREADS", 1)) // 2)
+
+
+@contextmanager
+def _team() -> Iterator[None]:
+    # numba's thread count is per calling thread: lower it for this call only
+    old = nb.get_num_threads()
+    n = min(old, team_size())
+    if n != old:
+        nb.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if n != old:
+            nb.set_num_threads(old)
 
 
 def _jit(parallel: bool = False):  # type: ignore[no-untyped-def]
@@ -106,13 +137,22 @@ def _compact(box):  # type: ignore[no-untyped-def]
 
 
 @_jit(parallel=True)
-def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids):  # type: ignore[no-untyped-def]
+def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent):  # type: ignore[no-untyped-def]
+    # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none)
     box = np.empty((faces.shape[0], 4), np.int64)
     _setup(proj, faces, height, width, znear, cull, box)
     live = _compact(box)
-    for i in nb.prange(height * width):
-        depth.flat[i] = np.inf
-        ids.flat[i] = -1
+    extent[0], extent[1], extent[2], extent[3] = height, -1, width, -1
+    for j in range(live.shape[0]):
+        f = live[j]
+        extent[0] = min(extent[0], box[f, 2])
+        extent[1] = max(extent[1], box[f, 3])
+        extent[2] = min(extent[2], box[f, 0])
+        extent[3] = max(extent[3], box[f, 1])
+    for y in nb.prange(height):
+        for x in range(width):
+            depth[y, x] = np.inf
+            ids[y, x] = -1
     for i in nb.prange(nbands):
         band = (i * _SCATTER) % nbands  # spread neighbouring bands over the threads
         r0 = band * height // nbands
@@ -139,13 +179,20 @@ def render(
     width: int,
     znear: float,
     cull: bool = True,
+    found: list[tuple[int, int, int, int]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    proj = np.empty((verts.shape[0], 3))
-    _project(verts, vtf, tfs, fx, fy, cx, cy, proj)
-    depth = np.empty((height, width), np.float32)
-    ids = np.empty((height, width), np.int16)
-    nbands = max(1, min(height, 4 * nb.get_num_threads()))
-    _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids)
+    """The backend's ``render``; ``found``: a list that gets the bounding box
+    ``(y0, y1, x0, x1)`` of the faces drawn (every pixel drawn is in it; ``y0 > y1``: none)."""
+    extent = np.empty(4, np.int64)
+    with _team():
+        proj = np.empty((verts.shape[0], 3))
+        _project(verts, vtf, tfs, fx, fy, cx, cy, proj)
+        depth = np.empty((height, width), np.float32)
+        ids = np.empty((height, width), np.int16)
+        nbands = max(1, min(height, 4 * nb.get_num_threads()))
+        _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent)
+    if found is not None:
+        found.append((int(extent[0]), int(extent[1]), int(extent[2]), int(extent[3])))
     return depth, ids
 
 
@@ -230,33 +277,50 @@ def robot_filter(
     bg_margin: float,
     open_radius: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    df = np.empty(dr.shape, np.float32)
-    labels = np.empty(dr.shape, np.uint8)
-    _label(dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels)
-    if open_radius > 0:
-        tmp = np.empty_like(df)
-        _erode(df, open_radius, max_depth, tmp)
-        df = np.full(dr.shape, np.float32(max_depth), np.float32)
-        _dilate_scatter(tmp, open_radius, max_depth, df)
-        _relabel(df, max_depth, labels)
+    with _team():
+        df = np.empty(dr.shape, np.float32)
+        labels = np.empty(dr.shape, np.uint8)
+        _label(dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels)
+        if open_radius > 0:
+            tmp = np.empty_like(df)
+            _erode(df, open_radius, max_depth, tmp)
+            df = np.full(dr.shape, np.float32(max_depth), np.float32)
+            _dilate_scatter(tmp, open_radius, max_depth, df)
+            _relabel(df, max_depth, labels)
     return df, labels
 
 
-@_jit(parallel=True)
-def _integral(df, max_depth, S):  # type: ignore[no-untyped-def]
+@_jit()
+def obstacle_box(df, max_depth):  # type: ignore[no-untyped-def]
+    """(y0, y1, x0, x1) bounding box of the obstacle pixels (df < max_depth); y0 > y1: none."""
     h, w = df.shape
-    for y in nb.prange(h):
-        acc = 0
-        S[y + 1, 0] = 0
+    y0, y1, x0, x1 = h, -1, w, -1
+    for y in range(h):
+        hit = False
         for x in range(w):
             if df[y, x] < max_depth:
-                acc += 1
-            S[y + 1, x + 1] = acc
-    for x in range(w + 1):
+                hit = True
+                x0 = min(x0, x)
+                x1 = max(x1, x)
+        if hit:
+            y0 = min(y0, y)
+            y1 = y
+    return y0, y1, x0, x1
+
+
+@_jit()
+def _integral(df, max_depth, y0, x0, S):  # type: ignore[no-untyped-def]
+    # S[i, j]: obstacle pixels in rows y0 .. y0 + i - 1, columns x0 .. x0 + j - 1
+    bh, bw = S.shape[0] - 1, S.shape[1] - 1
+    for x in range(bw + 1):
         S[0, x] = 0
-    for y in range(1, h + 1):  # row by row: contiguous, vectorised
-        for x in range(w + 1):
-            S[y, x] += S[y - 1, x]
+    for i in range(bh):
+        acc = 0
+        S[i + 1, 0] = 0
+        for j in range(bw):
+            if df[y0 + i, x0 + j] < max_depth:
+                acc += 1
+            S[i + 1, j + 1] = S[i, j + 1] + acc
 
 
 @_jit()
@@ -268,14 +332,20 @@ def _half(d, f, rho, limit):  # type: ignore[no-untyped-def]
 
 
 @_jit(parallel=True)
-def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, S, dist, arg):  # type: ignore[no-untyped-def]
+def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, dist, arg, rx, rb):  # type: ignore[no-untyped-def]
+    # the reference's search, with every window clipped to the obstacles' bounding box ``box``
+    # (nothing outside it can be nearest; the scan order, hence the ties, is unchanged) and
+    # ``S`` the obstacle count integral over that box; rx[y] = (first, last) column of row y
+    # given a distance (last < first: none, as on entry); rb: (y0, y1, x0, x1) bounding the
+    # robot's pixels (none outside)
     h, w = dv.shape
     nl = candidate.shape[0]
-    for i in nb.prange(h):
-        y = (i * _SCATTER) % h  # the robot's rows are contiguous: spread them over the threads
-        for x in range(w):
-            dist[y, x] = np.inf
-            arg[y, x] = -1
+    oy0, oy1, ox0, ox1 = box[0], box[1], box[2], box[3]
+    # dist, arg hold inf, -1 on entry
+    ny = rb[1] - rb[0] + 1
+    for i in nb.prange(max(ny, 0)):
+        y = rb[0] + (i * _SCATTER) % ny  # the robot's rows are contiguous: spread them
+        for x in range(rb[2], rb[3] + 1):
             k = ids[y, x]
             if k < 0 or k >= nl or not candidate[k]:
                 continue
@@ -284,16 +354,21 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, S, dist, 
                 continue
             hx = _half(d, fx, rho, w)
             hy = _half(d, fy, rho, h)
-            xa, xb = max(x - hx, 0), min(x + hx, w - 1)
-            ya, yb = max(y - hy, 0), min(y + hy, h - 1)
-            if S[yb + 1, xb + 1] - S[ya, xb + 1] - S[yb + 1, xa] + S[ya, xa] == 0:
+            xa, xb = max(x - hx, ox0), min(x + hx, ox1)
+            ya, yb = max(y - hy, oy0), min(y + hy, oy1)
+            if xa > xb or ya > yb:
+                continue
+            ja, jb = xa - ox0, xb - ox0 + 1
+            ia, ib = ya - oy0, yb - oy0 + 1
+            if S[ib, jb] - S[ia, jb] - S[ib, ja] + S[ia, ja] == 0:
                 continue
             px = (x - cx) * d
             py = (y - cy) * d
             best = np.inf
             bi = -1
             for yy in range(ya, yb + 1):
-                if S[yy + 1, xb + 1] - S[yy, xb + 1] - S[yy + 1, xa] + S[yy, xa] == 0:
+                r = yy - oy0
+                if S[r + 1, jb] - S[r, jb] - S[r + 1, ja] + S[r, ja] == 0:
                     continue  # no obstacle in this row of the window
                 for xx in range(xa, xb + 1):
                     o = df[yy, xx]
@@ -309,6 +384,8 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, S, dist, 
                         bi = yy * w + xx
             dist[y, x] = best
             arg[y, x] = bi
+            rx[y, 0] = min(rx[y, 0], x)
+            rx[y, 1] = x
 
 
 def distances(
@@ -322,11 +399,138 @@ def distances(
     cx: float,
     cy: float,
     rho: float,
+    box: tuple[int, int, int, int] | None = None,
+    found: list[tuple[int, int, int, int]] | None = None,
+    robot_box: tuple[int, int, int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
+    """The backend's ``distances``; ``box``: the obstacles' bounding box when known (see
+    :func:`obstacle_box`); ``found``: a list that gets the bounding box ``(y0, y1, x0, x1)`` of
+    the pixels given a distance (``y0 > y1``: none); ``robot_box``: rows and columns bounding
+    every robot pixel when known (see :func:`render`)."""
     h, w = dv.shape
-    S = np.empty((h + 1, w + 1), np.int32)
-    _integral(df, max_depth, S)
-    dist = np.empty((h, w), np.float32)
-    arg = np.empty((h, w), np.int32)
-    _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, S, dist, arg)
+    if robot_box is None:
+        rb = np.array([0, h - 1, 0, w - 1], np.int64)
+    else:
+        ry0, ry1, rx0, rx1 = robot_box
+        rb = np.array([max(ry0, 0), min(ry1, h - 1), max(rx0, 0), min(rx1, w - 1)], np.int64)
+    y0, y1, x0, x1 = obstacle_box(df, max_depth) if box is None else box
+    dist = np.full((h, w), np.inf, np.float32)
+    arg = np.full((h, w), -1, np.int32)
+    S = np.empty((y1 - y0 + 2, x1 - x0 + 2) if y0 <= y1 else (1, 1), np.int32)
+    rx = np.empty((h, 2), np.int64)
+    rx[:, 0], rx[:, 1] = w, -1
+    with _team():
+        _integral(df, max_depth, y0, x0, S)
+        b = np.array([y0, y1, x0, x1], np.int64)
+        _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, b, S, dist, arg, rx, rb)
+    if found is not None:
+        rows = np.nonzero(rx[:, 1] >= rx[:, 0])[0]
+        if len(rows):
+            found.append(
+                (int(rows[0]), int(rows[-1]), int(rx[rows, 0].min()), int(rx[rows, 1].max()))
+            )
+        else:
+            found.append((h, -1, w, -1))
     return dist, arg
+
+
+@_jit()
+def distance_summary(dist, d_th):  # type: ignore[no-untyped-def]
+    """(flat index of the first minimum as ``np.argmin``, that minimum, and the bounding box
+    ``y0, y1, x0, x1`` of the pixels under ``d_th``; y0 > y1 when none) of a distance image."""
+    h, w = dist.shape
+    best = np.inf
+    flat = 0
+    y0, y1, x0, x1 = h, -1, w, -1
+    for y in range(h):
+        hit = False
+        for x in range(w):
+            v = dist[y, x]
+            if v < best:
+                best = v
+                flat = y * w + x
+            if v < d_th:
+                hit = True
+                x0 = min(x0, x)
+                x1 = max(x1, x)
+        if hit:
+            y0 = min(y0, y)
+            y1 = y
+    return flat, best, y0, y1, x0, x1
+
+
+@_jit()
+def _nan_to_num(t):  # type: ignore[no-untyped-def]
+    if math.isnan(t):
+        return 0.0
+    if math.isinf(t):
+        return 1.7976931348623157e308 if t > 0 else -1.7976931348623157e308
+    return t
+
+
+@_jit()
+def closest_on_mesh(p, tris, centre, radius):  # type: ignore[no-untyped-def]
+    """(3,) point of the triangles ``tris`` (F, 3, 3) nearest to ``p`` (3,): the faces whose
+    bounding sphere (``centre``, ``radius``) comes closer than the nearest face centre, each by
+    :func:`coexist.depth.virtual.closest_points_on_triangles` (same arithmetic), first minimum."""
+    nf = tris.shape[0]
+    dmin = np.inf
+    dc = np.empty(nf)
+    for f in range(nf):
+        ex = centre[f, 0] - p[0]
+        ey = centre[f, 1] - p[1]
+        ez = centre[f, 2] - p[2]
+        dc[f] = math.sqrt(ex * ex + ey * ey + ez * ez)
+        dmin = min(dmin, dc[f])
+    out = np.zeros(3)
+    q = np.empty(3)
+    best = np.inf
+    for f in range(nf):
+        if not dc[f] - radius[f] <= dmin:
+            continue
+        a, b, c = tris[f, 0], tris[f, 1], tris[f, 2]
+        ab0, ab1, ab2 = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+        ac0, ac1, ac2 = c[0] - a[0], c[1] - a[1], c[2] - a[2]
+        ap0, ap1, ap2 = p[0] - a[0], p[1] - a[1], p[2] - a[2]
+        bp0, bp1, bp2 = p[0] - b[0], p[1] - b[1], p[2] - b[2]
+        cp0, cp1, cp2 = p[0] - c[0], p[1] - c[1], p[2] - c[2]
+        d1 = ab0 * ap0 + ab1 * ap1 + ab2 * ap2
+        d2 = ac0 * ap0 + ac1 * ap1 + ac2 * ap2
+        d3 = ab0 * bp0 + ab1 * bp1 + ab2 * bp2
+        d4 = ac0 * bp0 + ac1 * bp1 + ac2 * bp2
+        d5 = ab0 * cp0 + ab1 * cp1 + ab2 * cp2
+        d6 = ac0 * cp0 + ac1 * cp1 + ac2 * cp2
+        va = d3 * d6 - d5 * d4
+        vb = d5 * d2 - d1 * d6
+        vc = d1 * d4 - d3 * d2
+        # the reference's masks, the one applied last first
+        if d1 <= 0 and d2 <= 0:
+            q[0], q[1], q[2] = a[0], a[1], a[2]
+        elif d3 >= 0 and d4 <= d3:
+            q[0], q[1], q[2] = b[0], b[1], b[2]
+        elif d6 >= 0 and d5 <= d6:
+            q[0], q[1], q[2] = c[0], c[1], c[2]
+        elif vc <= 0 and d1 >= 0 and d3 <= 0:
+            t = _nan_to_num(d1 / (d1 - d3))
+            q[0], q[1], q[2] = a[0] + ab0 * t, a[1] + ab1 * t, a[2] + ab2 * t
+        elif vb <= 0 and d2 >= 0 and d6 <= 0:
+            t = _nan_to_num(d2 / (d2 - d6))
+            q[0], q[1], q[2] = a[0] + ac0 * t, a[1] + ac1 * t, a[2] + ac2 * t
+        elif va <= 0 and d4 - d3 >= 0 and d5 - d6 >= 0:
+            t = _nan_to_num((d4 - d3) / ((d4 - d3) + (d5 - d6)))
+            q[0] = b[0] + (c[0] - b[0]) * t
+            q[1] = b[1] + (c[1] - b[1]) * t
+            q[2] = b[2] + (c[2] - b[2]) * t
+        else:
+            den = va + vb + vc
+            v = vb / den if den != 0 else 0.0
+            ww = vc / den if den != 0 else 0.0
+            q[0] = a[0] + ab0 * v + ac0 * ww
+            q[1] = a[1] + ab1 * v + ac1 * ww
+            q[2] = a[2] + ab2 * v + ac2 * ww
+        e0, e1, e2 = q[0] - p[0], q[1] - p[1], q[2] - p[2]
+        dd = e0 * e0 + e1 * e1 + e2 * e2
+        if dd < best:
+            best = dd
+            out[0], out[1], out[2] = q[0], q[1], q[2]
+    return out

@@ -42,6 +42,8 @@ class DistanceImage:
         filtered: the filtered frame the obstacles are from.
         rho: half-side of the surveillance cube [m].
         seconds: time spent [s].
+        box: ``(y0, y1, x0, x1)`` rows and columns (inclusive) bounding the finite distances
+            (``y0 > y1``: none), when the backend reports it; None: unknown.
     """
 
     distance: np.ndarray  # (H, W) float32 [m]
@@ -50,6 +52,7 @@ class DistanceImage:
     filtered: FilteredFrame
     rho: float
     seconds: float = 0.0
+    box: tuple[int, int, int, int] | None = None
 
     @property
     def min_distance(self) -> float:
@@ -92,7 +95,12 @@ def depth_distances(
             f"{virtual.link_names}, got shape {cand.shape}"
         )
     k = virtual.camera.intrinsics
-    dist, arg = get_backend(backend).distances(
+    be = get_backend(backend)
+    extra: dict = {}
+    found: list[tuple[int, int, int, int]] = []
+    if be.name == "numba":  # knows the frame's obstacle box, reports where distances are
+        extra = {"box": filtered.obstacle_box(), "found": found, "robot_box": virtual.box}
+    dist, arg = be.distances(
         virtual.depth,
         virtual.link_id,
         cand,
@@ -103,5 +111,14 @@ def depth_distances(
         float(k.cx),
         float(k.cy),
         float(rho),
+        **extra,
     )
-    return DistanceImage(dist, arg, virtual, filtered, float(rho), time.perf_counter() - t0)
+    return DistanceImage(
+        dist,
+        arg,
+        virtual,
+        filtered,
+        float(rho),
+        time.perf_counter() - t0,
+        found[0] if found else None,
+    )

@@ -133,6 +133,27 @@ class FilteredFrame:
         """Number of pixels with ``label``."""
         return int(np.count_nonzero(self.labels == label))
 
+    def obstacle_box(self) -> tuple[int, int, int, int]:
+        """``(y0, y1, x0, x1)``: rows and columns (inclusive) bounding the obstacle pixels,
+        ``y0 > y1`` when there is none. Computed once per frame (a filtered frame's arrays are
+        not to be changed)."""
+        box = self.__dict__.get("_obstacle_box")
+        if box is None:
+            try:
+                from coexist.depth._numba_kernels import obstacle_box
+            except ImportError:
+                ys, xs = np.nonzero(self.obstacle)
+                h, w = self.depth.shape
+                box = (
+                    (int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()))
+                    if len(ys)
+                    else (h, -1, w, -1)
+                )
+            else:
+                box = tuple(int(v) for v in obstacle_box(self.depth, float(self.max_depth)))
+            object.__setattr__(self, "_obstacle_box", box)
+        return box
+
 
 class RobotFilter:
     """The robot filter of SPEC section 3 for one or more cameras.

@@ -25,7 +25,8 @@ valid depth data, no frame filtered yet).
 from __future__ import annotations
 
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -147,6 +148,9 @@ class ContactLocalizer:
             third render per frame.
         tie_tol: robot pixels connected to the nearest one whose distance is within this of
             its are one contact patch, averaged into one point [m] (Remark 2).
+        update_threads: CPU threads the numba kernels of :meth:`update` may use (None: numba's
+            setting). The multi-rate step is small work run next to a control loop and a
+            vision thread: one thread (the default) is faster there than a thread team.
     """
 
     def __init__(
@@ -164,6 +168,7 @@ class ContactLocalizer:
         renderer: VirtualRenderer | None = None,
         tie_tol: float = 0.005,
         label_surface: bool = False,
+        update_threads: int | None = 1,
     ) -> None:
         self.backend = get_backend(backend)
         self.renderer = renderer or VirtualRenderer(
@@ -190,6 +195,8 @@ class ContactLocalizer:
         self.candidate_links = tuple(candidate_links)
         self.candidate = np.array([n in self.candidate_links for n in links], dtype=np.bool_)
         self._filtered: dict[str, FilteredFrame] = {}
+        self.update_threads = None if update_threads is None else max(1, int(update_threads))
+        self._valid: dict[int, tuple[FilteredFrame, bool]] = {}
 
     # ----------------------------------------------------------------- frames
     @property
@@ -288,7 +295,34 @@ class ContactLocalizer:
         for n in names:
             if n not in self._filtered:
                 raise UnknownNameError("filtered camera", n, self._filtered)
-        return self._measure(q, names, {}, 0.0, 0.0, t0)
+        with self._threads():
+            return self._measure(q, names, {}, 0.0, 0.0, t0)
+
+    @contextmanager
+    def _threads(self) -> Iterator[None]:
+        """Run the numba kernels on ``update_threads`` threads (numba's setting is per thread)."""
+        n = self.update_threads
+        if n is None or self.backend.name != "numba":
+            yield
+            return
+        import numba
+
+        old = numba.get_num_threads()
+        numba.set_num_threads(min(n, old))
+        try:
+            yield
+        finally:
+            numba.set_num_threads(old)
+
+    def _any_valid(self, filtered: FilteredFrame) -> bool:
+        """Whether ``filtered`` has valid depth anywhere (cached per frame)."""
+        hit = self._valid.get(id(filtered))
+        if hit is None or hit[0] is not filtered:
+            if len(self._valid) > 16:
+                self._valid.clear()
+            hit = (filtered, bool(np.any(filtered.labels > 1)))  # not no-data/range
+            self._valid[id(filtered)] = hit
+        return hit[1]
 
     def _measure(
         self,
@@ -308,7 +342,7 @@ class ContactLocalizer:
         for name in names:
             filtered = self._filtered[name]
             frame_times[name] = filtered.t
-            any_valid = any_valid or bool(np.any(filtered.labels > 1))  # not no-data/range
+            any_valid = any_valid or self._any_valid(filtered)
             virtual = reuse.get(name)
             if virtual is None:
                 virtual = self.renderer.render(q, filtered.camera, surface=False)
@@ -317,9 +351,10 @@ class ContactLocalizer:
             t_dist += di.seconds
             dimgs.append(di)
             t1 = time.perf_counter()
-            candidates += self._candidates(q, di)
+            summary = _summary(di.distance, self.d_th, di.box)
+            candidates += self._candidates(q, di, summary)
             t_contact += time.perf_counter() - t1
-            min_d = min(min_d, di.min_distance)
+            min_d = min(min_d, summary[1])
         t1 = time.perf_counter()
         points = self._fuse(candidates)
         t_contact += time.perf_counter() - t1
@@ -343,27 +378,30 @@ class ContactLocalizer:
         )
 
     # ----------------------------------------------------------------- candidates
-    def _candidates(self, q: np.ndarray, di: DistanceImage) -> list[ContactPoint]:
-        dist = di.distance
-        flat = int(np.argmin(dist))
-        best = float(dist.flat[flat])
+    def _candidates(
+        self, q: np.ndarray, di: DistanceImage, summary: tuple | None = None
+    ) -> list[ContactPoint]:
+        flat, best, box = summary if summary is not None else _summary(di.distance, self.d_th)
         if not np.isfinite(best):
             return []
         seeds = [flat]
         if best < self.d_th:
-            seeds = self._regions(di)
+            seeds = self._regions(di, box)
         return [self._point(q, di, s, rank=len(seeds) > 1) for s in seeds]
 
-    def _regions(self, di: DistanceImage) -> list[int]:
-        """Flat index of the nearest pixel of each connected under-threshold region per link."""
+    def _regions(
+        self, di: DistanceImage, box: tuple[int, int, int, int] | None = None
+    ) -> list[int]:
+        """Flat index of the nearest pixel of each connected under-threshold region per link
+        (``box``: rows y0..y1, columns x0..x1 holding every pixel under the threshold)."""
         from scipy import ndimage
 
-        close = di.distance < self.d_th
-        ys, xs = np.nonzero(close)
-        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
-        sub = close[y0:y1, x0:x1]
-        ids = di.virtual.link_id[y0:y1, x0:x1]
+        if box is None:
+            box = _summary(di.distance, self.d_th)[2]
+        y0, y1, x0, x1 = box[0], box[1] + 1, box[2], box[3] + 1
         dsub = di.distance[y0:y1, x0:x1]
+        sub = dsub < self.d_th
+        ids = di.virtual.link_id[y0:y1, x0:x1]
         w = di.distance.shape[1]
         out = []
         for k in np.unique(ids[sub]):
@@ -439,3 +477,39 @@ class ContactLocalizer:
                 continue
             kept.append(c)
         return tuple(kept)
+
+
+def _summary(
+    dist: np.ndarray, d_th: float, box: tuple[int, int, int, int] | None = None
+) -> tuple[int, float, tuple[int, int, int, int]]:
+    """``(flat, best, box)`` of a distance image: the first minimum's flat index and value (as
+    ``np.argmin``), the bounding box ``(y0, y1, x0, x1)`` of the pixels under ``d_th`` (y0 > y1
+    when none). ``box``: bounds of the finite distances when known (only it is scanned). One
+    compiled pass when numba is installed."""
+    h, w = dist.shape
+    try:
+        from coexist.depth._numba_kernels import distance_summary
+    except ImportError:
+        flat = int(np.argmin(dist))
+        ys, xs = np.nonzero(dist < d_th)
+        if len(ys):
+            close = (int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()))
+        else:
+            close = (h, -1, w, -1)
+        return flat, float(dist.flat[flat]), close
+    by, bx = 0, 0
+    if box is not None:
+        if box[0] > box[1]:
+            return 0, float("inf"), (h, -1, w, -1)
+        by, bx = box[0], box[2]
+        dist = dist[box[0] : box[1] + 1, box[2] : box[3] + 1]
+    # float64 threshold: the box holds every pixel NumPy's ``dist < d_th`` may count
+    flat, best, y0, y1, x0, x1 = distance_summary(dist, float(d_th))
+    if not np.isfinite(best):
+        flat = by = bx = 0
+    fy, fx = divmod(int(flat), dist.shape[1])
+    if y0 <= y1:
+        close = (int(y0) + by, int(y1) + by, int(x0) + bx, int(x1) + bx)
+    else:
+        close = (h, -1, w, -1)
+    return (fy + by) * w + fx + bx, float(best), close

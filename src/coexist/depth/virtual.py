@@ -45,6 +45,8 @@ class VirtualImage:
         q: (n,) configuration rendered [rad].
         link_names: names of the link indices.
         seconds: time spent rendering [s].
+        box: ``(y0, y1, x0, x1)`` rows and columns (inclusive) bounding every padded robot
+            pixel (``y0 > y1``: none) when the backend reports it; None: unknown.
     """
 
     depth: np.ndarray  # (H, W) float32 [m]
@@ -55,6 +57,7 @@ class VirtualImage:
     q: np.ndarray  # (n,)
     link_names: tuple[str, ...]
     seconds: float = 0.0
+    box: tuple[int, int, int, int] | None = None
 
     @property
     def mask(self) -> np.ndarray:
@@ -128,6 +131,21 @@ def closest_points_on_triangles(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     out = np.where(((d3 >= 0) & (d4 <= d3))[:, None], b, out)
     out = np.where(((d1 <= 0) & (d2 <= 0))[:, None], a, out)
     return out
+
+
+_FAST: list[object] = []
+
+
+def _fast_kernels():  # type: ignore[no-untyped-def]
+    """The numba kernel module when numba is installed (for the point queries), else None."""
+    if not _FAST:
+        try:
+            from coexist.depth import _numba_kernels
+        except ImportError:
+            _FAST.append(None)
+        else:
+            _FAST.append(_numba_kernels)
+    return _FAST[0]
 
 
 class _MeshSet:
@@ -253,6 +271,7 @@ class VirtualRenderer:
             old = self._surface_tris.get(g.link)
             self._surface_tris[g.link] = tris if old is None else np.concatenate([old, tris])
         # bounding spheres of the faces, to visit few of them per surface_point query
+        self._surface_tris = {n: np.ascontiguousarray(t) for n, t in self._surface_tris.items()}
         self._tri_centre = {n: t.mean(axis=1) for n, t in self._surface_tris.items()}
         self._tri_radius = {
             n: np.linalg.norm(t - self._tri_centre[n][:, None], axis=2).max(axis=1)
@@ -281,13 +300,23 @@ class VirtualRenderer:
         k = camera.intrinsics
         args = (k.fx, k.fy, k.cx, k.cy, k.height, k.width, self.znear, self.cull)
         p = self._padded
-        depth, ids = self.backend.render(p.verts, p.vtf, tfs, p.faces, p.fid, *args)
+        found: list[tuple[int, int, int, int]] = []
+        extra = {"found": found} if self.backend.name == "numba" else {}
+        depth, ids = self.backend.render(p.verts, p.vtf, tfs, p.faces, p.fid, *args, **extra)
         sd = sid = None
         if surface:
             s = self._surface
             sd, sid = self.backend.render(s.verts, s.vtf, tfs, s.faces, s.fid, *args)
         return VirtualImage(
-            depth, ids, sd, sid, camera, q.copy(), self.link_names, time.perf_counter() - t0
+            depth,
+            ids,
+            sd,
+            sid,
+            camera,
+            q.copy(),
+            self.link_names,
+            time.perf_counter() - t0,
+            found[0] if found else None,
         )
 
     def surface_point(self, q: np.ndarray, link: str, point: np.ndarray) -> np.ndarray:
@@ -297,11 +326,24 @@ class VirtualRenderer:
             raise UnknownNameError("link with geometry", link, self.link_names)
         T = self.robot.link_pose(q, link)
         local = T[:3, :3].T @ (np.asarray(point, float) - T[:3, 3])
+        fast = _fast_kernels()
+        if fast is not None:  # the same search and arithmetic, compiled
+            best = fast.closest_on_mesh(
+                np.ascontiguousarray(local),
+                self._surface_tris[link],
+                self._tri_centre[link],
+                self._tri_radius[link],
+            )
+        else:
+            best = self._closest_local(link, local)
+        return T[:3, :3] @ best + T[:3, 3]
+
+    def _closest_local(self, link: str, local: np.ndarray) -> np.ndarray:
+        """The NumPy reference of the nearest surface point, in the link frame."""
         tris = self._surface_tris[link]
         # a face can hold the nearest point only if its bounding sphere comes closer than the
         # nearest face centre (an upper bound on the distance)
         dc = np.linalg.norm(self._tri_centre[link] - local, axis=1)
         near = dc - self._tri_radius[link] <= dc.min()
         cand = closest_points_on_triangles(local, tris[near])
-        best = cand[np.argmin(np.einsum("ij,ij->i", cand - local, cand - local))]
-        return T[:3, :3] @ best + T[:3, 3]
+        return cand[np.argmin(np.einsum("ij,ij->i", cand - local, cand - local))]

@@ -15,6 +15,7 @@ noise model (:class:`KinectNoise`):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -56,36 +57,154 @@ class KinectNoise:
         """No noise: the rendered depth, with only the range limits applied."""
         return cls(enabled=False)
 
+    def draws(self, shape: tuple[int, int], rng: np.random.Generator) -> tuple[np.ndarray, ...]:
+        """The random arrays one :meth:`apply` of an image of ``shape`` uses, drawn from ``rng``
+        in this order: ``u`` (edge events), ``mix`` (flying values) uniform in [0, 1), ``n``
+        standard normal, ``r`` (random missing) uniform, all (H, W) float64."""
+        u = rng.random(shape)
+        mix = rng.random(shape)
+        n = rng.standard_normal(shape)
+        r = rng.random(shape)
+        return u, mix, n, r
+
+    def _params(self, near: float, far: float) -> tuple[float, ...]:
+        return (
+            float(near),
+            float(far),
+            float(self.sigma0),
+            float(self.sigma2),
+            float(self.missing),
+            float(self.edge_threshold),
+            float(self.edge_missing),
+            float(self.flying),
+            float(self.quantization),
+        )
+
     def apply(
         self, depth: np.ndarray, near: float, far: float, rng: np.random.Generator
     ) -> np.ndarray:
-        """(H, W) float32 noisy copy of an exact depth image [m] (0 = no data)."""
-        d = np.asarray(depth, dtype=np.float64)
-        out = d.copy()
+        """(H, W) float32 noisy copy of an exact depth image [m] (0 = no data).
+
+        Per pixel, with ``u``, ``mix``, ``n``, ``r`` of :meth:`draws`: an edge pixel (largest
+        jump to a 4-neighbour over ``edge_threshold``) flies when ``u < flying`` (value mixed
+        towards that neighbour by ``mix``), is lost when ``flying <= u < flying + edge_missing``;
+        any pixel is lost when ``r < missing``; Gaussian noise ``n (sigma0 + sigma2 z^2)``;
+        quantisation; range. A numba kernel when numba is installed, else
+        :func:`apply_noise_numpy` (the same float64 arithmetic, the same result).
+        """
+        d = np.ascontiguousarray(depth)
+        if d.dtype != np.float32:
+            d = np.ascontiguousarray(d, dtype=np.float64)
+        if d.ndim != 2:
+            raise InputError(f"depth must be an (H, W) image, got shape {d.shape}")
         if self.enabled:
-            h, w = d.shape
-            # largest jump to a 4-neighbour, and that neighbour's depth
-            pad = np.pad(d, 1, mode="edge")
-            nbrs = np.stack(
-                [pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]]
-            )  # (4, H, W)
-            jump = np.abs(nbrs - d)
-            k = np.argmax(jump, axis=0)
-            edge = np.take_along_axis(jump, k[None], 0)[0] > self.edge_threshold
-            other = np.take_along_axis(nbrs, k[None], 0)[0]
-            u = rng.random((h, w))
-            fly = edge & (u < self.flying)
-            mix = rng.random((h, w))
-            out = np.where(fly, d + mix * (other - d), out)
-            out = out + rng.standard_normal((h, w)) * (self.sigma0 + self.sigma2 * out * out)
-            lost = (rng.random((h, w)) < self.missing) | (
-                edge & ~fly & (u < self.flying + self.edge_missing)
-            )
-            out[lost] = 0.0
-            if self.quantization > 0:
-                out = np.rint(out / self.quantization) * self.quantization
-        out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
-        return out.astype(np.float32)
+            u, mix, n, r = self.draws(d.shape, rng)
+        else:
+            u = mix = n = r = np.zeros((0, 0))
+        kernel = _noise_kernel()
+        if kernel is None:
+            return apply_noise_numpy(d, u, mix, n, r, self.enabled, *self._params(near, far))
+        out = np.empty(d.shape, np.float32)
+        kernel(d, u, mix, n, r, self.enabled, *self._params(near, far), out)
+        return out
+
+
+def apply_noise_numpy(
+    depth: np.ndarray,
+    u: np.ndarray,
+    mix: np.ndarray,
+    n: np.ndarray,
+    r: np.ndarray,
+    enabled: bool,
+    near: float,
+    far: float,
+    sigma0: float,
+    sigma2: float,
+    missing: float,
+    edge_threshold: float,
+    edge_missing: float,
+    flying: float,
+    quantization: float,
+) -> np.ndarray:
+    """NumPy reference of the Kinect noise (see :meth:`KinectNoise.apply`) for given random
+    arrays; float64 arithmetic, float32 result."""
+    d = np.asarray(depth, dtype=np.float64)
+    out = d.copy()
+    if enabled:
+        # largest jump to a 4-neighbour (first of up, down, left, right), that neighbour's depth
+        pad = np.pad(d, 1, mode="edge")
+        nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
+        jump = np.abs(nbrs - d)
+        k = np.argmax(jump, axis=0)
+        edge = np.take_along_axis(jump, k[None], 0)[0] > edge_threshold
+        other = np.take_along_axis(nbrs, k[None], 0)[0]
+        fly = edge & (u < flying)
+        out = np.where(fly, d + mix * (other - d), out)
+        out = out + n * (sigma0 + sigma2 * out * out)
+        lost = (r < missing) | (edge & ~fly & (u < flying + edge_missing))
+        out[lost] = 0.0
+        if quantization > 0:
+            out = np.rint(out / quantization) * quantization
+    out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
+    return out.astype(np.float32)
+
+
+_KERNEL: list[object] = []
+
+
+def _noise_kernel():  # type: ignore[no-untyped-def]
+    """The numba kernel of :func:`apply_noise_numpy` (compiled once), None without numba."""
+    if _KERNEL:
+        return _KERNEL[0]
+    try:
+        import numba as nb
+    except ImportError:
+        _KERNEL.append(None)
+        return None
+
+    @nb.njit(cache=True, nogil=True, error_model="numpy")
+    def kernel(d, u, mix, n, r, enabled, near, far, s0, s2, miss, thr, emiss, flying, qz, out):  # type: ignore[no-untyped-def]
+        h, w = d.shape
+        lim = flying + emiss
+        for y in range(h):
+            ya, yb = max(y - 1, 0), min(y + 1, h - 1)
+            for x in range(w):
+                z = float(d[y, x])
+                o = z
+                if enabled:
+                    # the largest jump to a neighbour, first of up, down, left, right (NaN
+                    # counts as the largest, as np.argmax has it)
+                    other = float(d[ya, x])
+                    best = abs(other - z)
+                    for j in range(1, 4):
+                        if math.isnan(best):
+                            break
+                        if j == 1:
+                            nz = float(d[yb, x])
+                        elif j == 2:
+                            nz = float(d[y, max(x - 1, 0)])
+                        else:
+                            nz = float(d[y, min(x + 1, w - 1)])
+                        jp = abs(nz - z)
+                        if jp > best or math.isnan(jp):
+                            best = jp
+                            other = nz
+                    edge = best > thr
+                    uu = u[y, x]
+                    fly = edge and uu < flying
+                    if fly:
+                        o = z + mix[y, x] * (other - z)
+                    o = o + n[y, x] * (s0 + s2 * o * o)
+                    if r[y, x] < miss or (edge and not fly and uu < lim):
+                        o = 0.0
+                    if qz > 0:
+                        o = np.rint(o / qz) * qz
+                if not (z >= near and z <= far and o >= near and o <= far):
+                    o = 0.0
+                out[y, x] = o
+
+    _KERNEL.append(kernel)
+    return kernel
 
 
 class SimulatedKinect:

@@ -1,0 +1,164 @@
+"""The compiled shortcuts of the multi-rate step agree with the NumPy reference: distances
+clipped to the obstacles' box (same values, same nearest pixels, the box of the distances
+found), the distance-image summary, the nearest surface point, one-thread updates."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scenes import pose
+
+from coexist.depth import _numpy_kernels as K
+from coexist.depth.camera import Camera, Intrinsics
+from coexist.depth.localizer import _summary
+from coexist.depth.virtual import render_meshes
+from coexist.robot.mesh import box, sphere
+
+numba_kernels = pytest.importorskip("coexist.depth._numba_kernels")
+
+CAM = Camera(Intrinsics(64, 48, 48.0, 48.0, 31.5, 23.5, 0.3, 5.0))
+
+
+def _scene(rng: np.random.Generator):  # type: ignore[no-untyped-def]
+    meshes = [box([0.3, 0.2, 0.2]), sphere(0.1, 10, 5)]
+    poses = [pose([0.0, 0.0, 1.0]), pose([0.15, 0.05, 0.8])]
+    dv, ids = render_meshes(meshes, poses, CAM, "numpy")
+    df = np.full(dv.shape, 4.5, np.float32)
+    for _ in range(3):  # obstacle blobs, some in front of the robot, some behind
+        y, x = rng.integers(0, 44), rng.integers(0, 60)
+        df[y : y + 4, x : x + 4] = rng.uniform(0.7, 1.3)
+    return dv, ids, df
+
+
+def _scalar_reference(dv, ids, cand, df, md, fx, fy, cx, cy, rho):  # type: ignore[no-untyped-def]
+    """The numba kernel's float64 expressions, unclipped and unpruned, in plain Python."""
+    h, w = dv.shape
+    dist = np.full((h, w), np.inf, np.float32)
+    arg = np.full((h, w), -1, np.int32)
+    for y in range(h):
+        for x in range(w):
+            k = int(ids[y, x])
+            d = float(dv[y, x])
+            if k < 0 or not cand[k] or not np.isfinite(d):
+                continue
+            hx = K.window_half_size(d, fx, rho, w)
+            hy = K.window_half_size(d, fy, rho, h)
+            px, py = (x - cx) * d, (y - cy) * d
+            best, bi = np.inf, -1
+            for yy in range(max(y - hy, 0), min(y + hy, h - 1) + 1):
+                for xx in range(max(x - hx, 0), min(x + hx, w - 1) + 1):
+                    o = float(df[yy, xx])
+                    if not o < md:
+                        continue
+                    dfc = max(o, d)
+                    vx = ((xx - cx) * dfc - px) / fx
+                    vy = ((yy - cy) * dfc - py) / fy
+                    vz = dfc - d
+                    dd = math.sqrt(vx * vx + vy * vy + vz * vz)
+                    if dd < best:
+                        best, bi = dd, yy * w + xx
+            if bi >= 0:
+                dist[y, x], arg[y, x] = best, bi
+    return dist, arg
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_clipped_distances_equal_the_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dv, ids, df = _scene(rng)
+    k = CAM.intrinsics
+    cand = np.array([True, seed % 2 == 0])
+    args = (dv, ids, cand, df, 4.5, k.fx, k.fy, k.cx, k.cy, 0.15)
+    # the kernel searching whole windows (the box: the whole image) is the reference's
+    # arithmetic up to rounding (1 float32 ulp), nearest pixels included
+    d0, a0 = numba_kernels.distances(*args, box=(0, 47, 0, 63))
+    ds, as_ = _scalar_reference(*args)
+    np.testing.assert_allclose(d0, ds, rtol=3e-7, atol=0)
+    assert np.mean(a0 == as_) > 0.99
+    dn, _ = K.distances(*args)  # the NumPy reference (vectorised)
+    np.testing.assert_allclose(dn, d0, rtol=1e-5, atol=2e-6)
+    found: list[tuple[int, int, int, int]] = []
+    d1, a1 = numba_kernels.distances(*args, found=found)
+    d2, a2 = numba_kernels.distances(*args, box=numba_kernels.obstacle_box(df, 4.5))
+    assert np.isfinite(d0).any()
+    np.testing.assert_array_equal(d1, d0)
+    np.testing.assert_array_equal(a1, a0)  # clipping to the obstacles' box changes nothing
+    np.testing.assert_array_equal(d2, d0)
+    np.testing.assert_array_equal(a2, a0)
+    # only the rows and columns of the robot's pixels, as the rasteriser bounds them
+    ry, rx = np.nonzero(ids >= 0)
+    rb = (ry.min(), ry.max(), rx.min(), rx.max())
+    for robot_box in (rb, (rb[0] - 2, rb[1] + 3, rb[2] - 1, rb[3] + 5)):
+        d3, a3 = numba_kernels.distances(*args, robot_box=robot_box)
+        np.testing.assert_array_equal(d3, d0)
+        np.testing.assert_array_equal(a3, a0)
+    ys, xs = np.nonzero(np.isfinite(d0))
+    assert found == [(ys.min(), ys.max(), xs.min(), xs.max())]
+    oy, ox = np.nonzero(df < 4.5)
+    assert numba_kernels.obstacle_box(df, 4.5) == (oy.min(), oy.max(), ox.min(), ox.max())
+    # the summary, from the whole image or from the box of the distances, is the reference's
+    for d_th in (0.0, 0.05, 1.0):
+        want_flat = int(np.argmin(d0))
+        cy, cx = np.nonzero(d0 < np.float32(d_th))
+        want_box = (cy.min(), cy.max(), cx.min(), cx.max()) if len(cy) else (48, -1, 64, -1)
+        for b in (None, found[0]):
+            assert _summary(d0, d_th, b) == (want_flat, float(d0.flat[want_flat]), want_box)
+
+
+def test_no_obstacle() -> None:
+    dv, ids, _ = _scene(np.random.default_rng(0))
+    df = np.full(dv.shape, 4.5, np.float32)
+    k = CAM.intrinsics
+    found: list[tuple[int, int, int, int]] = []
+    d, a = numba_kernels.distances(
+        dv, ids, np.array([True, True]), df, 4.5, k.fx, k.fy, k.cx, k.cy, 0.1, found=found
+    )
+    assert np.all(np.isinf(d)) and np.all(a == -1)
+    assert found == [(48, -1, 64, -1)]
+    assert numba_kernels.obstacle_box(df, 4.5) == (48, -1, 64, -1)
+    assert _summary(d, 0.02, found[0]) == (0, float("inf"), (48, -1, 64, -1))
+
+
+def test_surface_point_kernel_matches_numpy() -> None:
+    from coexist.depth.virtual import VirtualRenderer
+    from coexist.robot import load_description
+
+    vr = VirtualRenderer(load_description("lwr4p"), padding=0.03, cell=0.01)
+    rng = np.random.default_rng(3)
+    q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
+    for link in vr.link_names:
+        T = vr.robot.link_pose(q, link)
+        for _ in range(5):
+            p = T[:3, 3] + rng.normal(0.0, 0.1, 3)
+            local = T[:3, :3].T @ (p - T[:3, 3])
+            got = numba_kernels.closest_on_mesh(
+                local, vr._surface_tris[link], vr._tri_centre[link], vr._tri_radius[link]
+            )
+            np.testing.assert_allclose(got, vr._closest_local(link, local), atol=1e-12)
+            want = T[:3, :3] @ vr._closest_local(link, local) + T[:3, 3]
+            np.testing.assert_allclose(vr.surface_point(q, link, p), want, atol=1e-12)
+
+
+def test_rasteriser_reports_the_robot_box() -> None:
+    from coexist.depth.virtual import _MeshSet
+
+    meshes = [box([0.3, 0.2, 0.2]), sphere(0.1, 10, 5)]
+    poses = [pose([0.0, 0.0, 1.0]), pose([0.15, 0.05, 0.8])]
+    ms = _MeshSet(list(enumerate(meshes)))
+    tfs = np.ascontiguousarray(np.stack([np.asarray(T, float)[:3] for T in poses]))
+    k = CAM.intrinsics
+    args = (ms.verts, ms.vtf, tfs, ms.faces, ms.fid, k.fx, k.fy, k.cx, k.cy, 48, 64, 0.05, True)
+    found: list[tuple[int, int, int, int]] = []
+    d, ids = numba_kernels.render(*args, found=found)
+    d0, ids0 = numba_kernels.render(*args)
+    np.testing.assert_array_equal(d, d0)
+    ys, xs = np.nonzero(ids >= 0)
+    y0, y1, x0, x1 = found[0]
+    assert y0 <= ys.min() and ys.max() <= y1 and x0 <= xs.min() and xs.max() <= x1
+    assert y1 - y0 <= ys.max() - ys.min() + 2 and x1 - x0 <= xs.max() - xs.min() + 2
+    tfs[:, 2, 3] = -1.0  # behind the camera: nothing drawn
+    found.clear()
+    numba_kernels.render(*args, found=found)
+    assert found[0][0] > found[0][1]
