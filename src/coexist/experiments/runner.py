@@ -278,9 +278,9 @@ def run_scenario(
                 contact_ms.append(loc.timings.total * 1e3)
                 if loc.contact is not None:
                     last_point, last_point_t = loc.contact, s.t
+            # the last point, with its time stamp: the controller decides when it is too old
+            # (ControllerConfig.point_timeout, 100 ms)
             point = last_point
-            if point is not None and last_point_t is not None and s.t - last_point_t > 0.05:
-                point = None  # a stale point is no point (the controller's timeout decides)
             force = np.zeros(3)
             basis = np.zeros((3, 3))
             if d.detected and point is not None:
@@ -335,6 +335,7 @@ def run_scenario(
                 admittance_error=out.admittance_error,
                 task_error=out.task_error,
                 min_distance=loc.min_distance if loc is not None else np.nan,
+                loc_status=loc.status if loc is not None else "",
             )
             if out.state != state_prev:
                 snaps.on_state(s.t, out.state)

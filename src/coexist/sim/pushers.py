@@ -312,8 +312,10 @@ class LinkPusher(Pusher):
                 span = push.release - push.contact
                 fcap = f0 + (f1 - f0) * ((t - push.contact) / span if span > 0 else 1.0)
                 return lerp(p, deep, push.contact, push.contact + 0.5), fcap
-            t_back = min(push.release + 0.4, end)
+            # let go briskly and clear the way: the arm resumes its task right after
+            t_back = min(push.release + 0.3, end)
+            back = pre - d * self.standoff
             if t < t_back:
-                return lerp(deep, pre, push.release, t_back), f1
-            return lerp(pre, self.park, t_back, end), f1
+                return lerp(deep, back, push.release, t_back), f1
+            return lerp(back, self.park, t_back, end), f1
         return self.park.copy(), self.spec.max_force
