@@ -69,15 +69,3 @@ class BackendError(CoexistError):
 class StaleDataError(CoexistError):
     """Data asked for at a time the buffer no longer (or does not yet) hold, e.g. a depth frame
     older than the joint history; the message gives the time asked for and the span held."""
-
-
-def check_vector(name: str, value: object, size: int, unit: str = "") -> None:
-    """Raise :class:`InputError` unless ``value`` is a finite float vector of length ``size``."""
-    import numpy as np
-
-    arr = np.asarray(value)
-    if arr.shape != (size,):
-        raise InputError(f"{name} must have shape ({size},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = np.flatnonzero(~np.isfinite(arr)).tolist()
-        raise InputError(f"{name} has non-finite entries at indices {bad}{unit and ' ' + unit}")

@@ -90,23 +90,14 @@ def rasterize(
     return depth, ids
 
 
-def _max_filter(img: np.ndarray, r: int) -> np.ndarray:
+def _extremum_filter(img: np.ndarray, r: int, op: np.ufunc) -> np.ndarray:
+    """Grey dilation (``np.maximum``) or erosion (``np.minimum``) over a (2r+1)^2 square."""
     p = np.pad(img, r, mode="edge")
     h, w = img.shape
     out = img.copy()
     for dy in range(2 * r + 1):
         for dx in range(2 * r + 1):
-            np.maximum(out, p[dy : dy + h, dx : dx + w], out=out)
-    return out
-
-
-def _min_filter(img: np.ndarray, r: int) -> np.ndarray:
-    p = np.pad(img, r, mode="edge")
-    h, w = img.shape
-    out = img.copy()
-    for dy in range(2 * r + 1):
-        for dx in range(2 * r + 1):
-            np.minimum(out, p[dy : dy + h, dx : dx + w], out=out)
+            op(out, p[dy : dy + h, dx : dx + w], out=out)
     return out
 
 
@@ -156,7 +147,9 @@ def robot_filter(
     labels[background] = BACKGROUND
     df = np.where(labels == OBSTACLE, dr, np.float32(max_depth)).astype(np.float32)
     if open_radius > 0:
-        df = _min_filter(_max_filter(df, open_radius), open_radius)
+        df = _extremum_filter(
+            _extremum_filter(df, open_radius, np.maximum), open_radius, np.minimum
+        )
         labels[(labels == OBSTACLE) & (df >= np.float32(max_depth))] = SPECKLE
     return df, labels
 

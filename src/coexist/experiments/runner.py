@@ -201,8 +201,7 @@ def run_scenario(
     thresholds = calibrate_thresholds(sc, desc, world_desc, q0)
 
     cams = make_cameras(sc)
-    probe = RobotModel(desc)
-    pushers = make_pushers(sc, probe)
+    pushers = make_pushers(sc, nominal)
 
     def build(spec: Any) -> None:
         for p in pushers:

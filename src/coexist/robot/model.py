@@ -116,7 +116,6 @@ class RobotModel:
         self._ee_id = self.frame_id(self.ee_frame)
         self._J6 = np.zeros((6, self.n))
         self._IS = np.hstack([np.eye(3), np.zeros((3, 3))])
-        self._q_last: np.ndarray | None = None
 
     # ----------------------------------------------------------------- names and checks
     @property

@@ -150,7 +150,6 @@ class World:
         self._ff_act = np.array([m.actuator(f"ff/{j}").id for j in self.robot.joint_names])
         self._q_ref = np.zeros(self.n)
         self._dq_ref = np.zeros(self.n)
-        self._tau_ff = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
         self._tau_sum = np.zeros(self.n)
         self._tau_count = 0
