@@ -50,11 +50,25 @@ class Scene:
         self.meshes = {g.link: g.mesh.transformed(g.placement) for g in self.desc.geometry}
         self.normals = {k: face_normals(m) for k, m in self.meshes.items()}
         self.rng = np.random.default_rng(0)
+        m = self.world.model
+        self.hand_geom = m.geom("hand").id
+        self.robot_geoms = [g for g in range(m.ngeom) if m.geom(g).name.startswith("robot/")]
+
+    def penetration(self) -> float:
+        """Deepest penetration of the hand into any robot geom [m] (0 when none)."""
+        m, d, ft = self.world.model, self.world.data, np.zeros(6)
+        dist = min(
+            mujoco.mj_geomDistance(m, d, self.hand_geom, g, 0.05, ft) for g in self.robot_geoms
+        )
+        return max(-dist, 0.0)
 
     def place_hand(self, q: np.ndarray, link: str, gap: float, may_hide_robot: bool = True) -> bool:
         """Poke the hand's cap at a visible point of ``link`` along its normal, ``gap`` [m]
         from it (negative: pressed in), seen side-on by the camera; False if none found.
-        ``may_hide_robot=False`` also rejects hands in front of any robot pixel."""
+        ``may_hide_robot=False`` also rejects hands in front of any robot pixel. A hand that
+        would sink more than 5 mm into any link (a placement beside a joint can put it inside
+        the neighbouring link) is rejected: a hand cannot be inside the arm, and MuJoCo's
+        contacts of such an overlap are no ground truth."""
         w, cam, rng = self.world, self.cam, self.rng
         T = w.robot.link_pose(q, link)
         m = self.meshes[link]
@@ -91,6 +105,8 @@ class Scene:
                 continue  # the hand is hidden behind the robot
             if c[2] - HL - R < 0.02:
                 continue  # in the table
+            if self.penetration() > 0.005:
+                continue  # inside the arm
             if not may_hide_robot:
                 alone = self.kinect.exact_depth(hide_robot=True)
                 hand_px = alone < self.background.depth - 0.02
@@ -147,21 +163,21 @@ def _results(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
-    # measured here: median 1.2 cm, p95 5.8 cm, link right 92 % (100 configurations)
+    # measured here: median 0.91 cm, p95 3.76 cm, link right 90 % (100 configurations)
     errors, right = _results(scene)
     assert np.median(errors) <= 0.02
-    assert np.percentile(errors, 90) <= 0.08
+    assert np.percentile(errors, 95) <= 0.04
     assert np.mean(right) >= 0.85
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bars not met yet: p95 5.8 cm > 4 cm, link right 92 % < 95 %; the misses "
-    "are hands that also hide another link (the occlusion rule gives it distance 0 too)",
+    reason="issue 4 bar not met yet: link right 90 % < 95 %; the misses are hands on the "
+    "flange (link 7) or a wrist link within a centimetre of its neighbour, whose padding "
+    "hides the touched link from the camera behind the robot",
     strict=False,
 )
-def test_contact_point_meets_the_issue_bars(scene: Scene) -> None:
-    errors, right = _results(scene)
-    assert np.percentile(errors, 95) <= 0.04
+def test_contact_link_meets_the_issue_bar(scene: Scene) -> None:
+    _, right = _results(scene)
     assert np.mean(right) >= 0.95
 
 
@@ -200,14 +216,14 @@ _DIST: dict[str, np.ndarray] = {}
 
 
 def test_distance_against_mujoco_geom_distance() -> None:
-    # measured here: |error| median 0.6 cm, 83 % within 2 cm; misses are under-estimates
+    # measured here: |error| median 0.7 cm, 87 % within 2 cm; misses are under-estimates
     err = np.abs(_distance_errors())
     assert np.median(err) <= 0.01
     assert np.mean(err <= 0.02) >= 0.7
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bar not met yet: 17 % of separations are off by > 2 cm, nearly all "
+    reason="issue 4 bar not met yet: 13 % of separations are off by > 2 cm, nearly all "
     "under-estimates where the hand is in front of the padding's rim (occlusion rule)",
     strict=False,
 )

@@ -55,11 +55,11 @@ class ContactPoint:
             the nearest obstacle pixel [m] (0 once the obstacle is inside the padding).
         surface_distance: distance from the obstacle point to the link's real surface [m]
             (the padding taken out; about 0 at a contact, up to sensor noise).
-        direct_distance: distance from the patch's nearest obstacle point, at its measured
-            depth (no occlusion rule), to the link's real surface [m]. It ranks candidates of
-            equal ``distance``: an obstacle in front of the robot gives 0 to every pixel it
-            hides, the link it really touches is the one nearest to what the sensor saw.
-            NaN when there was a single candidate (not computed).
+        direct_distance: the patch's depth-space distance without the occlusion rule [m]: the
+            smallest distance from a padded robot pixel of the patch to its obstacle pixel at
+            the obstacle's measured depth. It ranks candidates of equal ``distance``: an
+            obstacle in front of the robot gives 0 to every pixel it hides, but it is near the
+            padded pixels at their own depth only beside the link it touches.
         pixel: (u, v) robot pixel it came from [px].
         camera: name of the camera that saw it.
         obstacle_position: (3,) world position of the nearest obstacle pixel, at the depth the
@@ -387,7 +387,7 @@ class ContactLocalizer:
         seeds = [flat]
         if best < self.d_th:
             seeds = self._regions(di, box)
-        return [self._point(q, di, s, rank=len(seeds) > 1) for s in seeds]
+        return [self._point(q, di, s) for s in seeds]
 
     def _regions(
         self, di: DistanceImage, box: tuple[int, int, int, int] | None = None
@@ -428,9 +428,7 @@ class ContactLocalizer:
         ys, xs = np.nonzero(lab == lab[y - y0, x - x0])
         return ys + y0, xs + x0
 
-    def _point(
-        self, q: np.ndarray, di: DistanceImage, flat: int, rank: bool = True
-    ) -> ContactPoint:
+    def _point(self, q: np.ndarray, di: DistanceImage, flat: int) -> ContactPoint:
         v = di.virtual
         cam = v.camera
         w = v.depth.shape[1]
@@ -445,11 +443,10 @@ class ContactLocalizer:
         p_robot = p_rob.mean(axis=0)
         # the patch's obstacle points at the depth the occlusion rule gives them
         p_obst = cam.back_project(ox, oy, np.maximum(df, dv)).mean(axis=0)
-        # the measured obstacle point nearest to the patch, without the rule, and its distance
-        # to this link's real surface (ranks candidates of equal distance)
+        # the patch's distance without the occlusion rule (ranks candidates of equal distance:
+        # a hand beside a link is near its padded pixels at their depth, one in front is not)
         o_meas = cam.back_project(ox, oy, df)
-        near = int(np.argmin(np.linalg.norm(o_meas - p_rob, axis=1)))
-        direct_d = np.linalg.norm(o_meas[near] - self.renderer.surface_point(q, link, o_meas[near]))
+        direct_d = np.linalg.norm(o_meas - p_rob, axis=1).min()
         position = self.renderer.surface_point(q, link, p_obst)
         J = self.robot.contact_jacobian(q, link, position)
         return ContactPoint(
