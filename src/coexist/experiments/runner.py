@@ -28,7 +28,7 @@ from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError
 from coexist.experiments.vision import VisionPipeline
-from coexist.observer import CollisionDetector, MomentumObserver, estimate_force
+from coexist.observer import CollisionDetector, MomentumObserver, isolate_contact
 from coexist.robot import RobotModel, load_description
 from coexist.robot.description import RobotDescription
 from coexist.robot.mismatch import scale_link_masses
@@ -255,7 +255,7 @@ def run_scenario(
         contact_ms: list[float] = []
         control_ms: list[float] = []
         snaps = _Snapshots(world, cams[0], snapshot_times)
-        last_point: Any = None
+        last_points: tuple[Any, ...] = ()
         last_point_t: float | None = None
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
@@ -275,17 +275,21 @@ def run_scenario(
                 next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
                 loc = localizer.update(s.q)
                 contact_ms.append(loc.timings.total * 1e3)
-                if loc.contact is not None:
-                    last_point, last_point_t = loc.contact, s.t
-            # the last point, with its time stamp: the controller decides when it is too old
-            # (ControllerConfig.point_timeout, 100 ms)
-            point = last_point
+                if loc.points:
+                    last_points, last_point_t = loc.points, s.t
+            # the last candidates, with their time stamp: the controller decides when they are
+            # too old (ControllerConfig.point_timeout, 100 ms)
+            point = last_points[0] if last_points else None
             force = np.zeros(3)
             basis = np.zeros((3, 3))
             if d.detected and point is not None:
-                Jc = model.contact_jacobian(s.q, point.link, point.position)
+                # the candidate whose J_c^T explains the residual (depth-space ties: an
+                # obstacle in front of the arm is at distance 0 from every link it hides);
                 # lever arms under 2 cm make a force unobservable, not huge
-                est = estimate_force(Jc, r, atol=FORCE_LEVER_TOL_M)
+                Js = [model.contact_jacobian(s.q, p.link, p.position) for p in last_points]
+                iso = isolate_contact(Js, r, atol=FORCE_LEVER_TOL_M)
+                point = last_points[iso.chosen]
+                est = iso.estimate
                 force = est.force
                 basis[:, : est.rank] = est.observable
             cin = ContactInput(

@@ -7,6 +7,7 @@ from coexist.observer.collision_detector import (
     Event,
     detect_events,
 )
+from coexist.observer.contact_isolation import Isolation, isolate_contact
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 from coexist.observer.momentum_observer import MomentumObserver
 
@@ -15,9 +16,11 @@ __all__ = [
     "Detection",
     "Event",
     "ForceEstimate",
+    "Isolation",
     "MomentumObserver",
     "Thresholds",
     "calibrate",
     "detect_events",
     "estimate_force",
+    "isolate_contact",
 ]
