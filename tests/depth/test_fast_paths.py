@@ -162,3 +162,55 @@ def test_rasteriser_reports_the_robot_box() -> None:
     found.clear()
     numba_kernels.render(*args, found=found)
     assert found[0][0] > found[0][1]
+
+
+def test_render_many_equals_one_render_after_the_other() -> None:
+    from coexist.depth.virtual import _MeshSet
+
+    meshes = [box([0.3, 0.2, 0.2]), sphere(0.1, 10, 5)]
+    ms = _MeshSet(list(enumerate(meshes)))
+    k = CAM.intrinsics
+    sets = []
+    for dz in (0.0, 0.07, -0.05):  # the second and third: moved, overlapping differently
+        poses = [pose([0.0, 0.0, 1.0 + dz]), pose([0.15 - dz, 0.05, 0.8])]
+        sets.append(np.stack([np.asarray(T, float)[:3] for T in poses]))
+    tfs = np.ascontiguousarray(np.stack(sets))
+    rest = (k.fx, k.fy, k.cx, k.cy, 48, 64, 0.05, True)
+    found: list[tuple[int, int, int, int]] = []
+    depth, ids = numba_kernels.render_many(ms.verts, ms.vtf, tfs, ms.faces, ms.fid, *rest, found)
+    assert depth.shape == (3, 48, 64) and len(found) == 3
+    for i in range(3):
+        one: list[tuple[int, int, int, int]] = []
+        d, j = numba_kernels.render(ms.verts, ms.vtf, tfs[i], ms.faces, ms.fid, *rest, one)
+        np.testing.assert_array_equal(depth[i], d)
+        np.testing.assert_array_equal(ids[i], j)
+        assert found[i] == one[0]
+
+
+def test_localize_with_one_paired_render_equals_the_two_step_path() -> None:
+    from coexist.depth.camera import KINECT_V2, look_at
+    from coexist.depth.frame import DepthFrame
+    from coexist.depth.localizer import ContactLocalizer
+    from coexist.robot import load_robot
+
+    robot = load_robot("lwr4p")
+    cam = Camera(KINECT_V2, look_at([2.2, 0.0, 1.6], [-0.3, 0.0, 0.45]))
+    q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
+    paired = ContactLocalizer(robot, backend="numba")
+    two_step = ContactLocalizer(robot, backend="numba")
+    # a "real" frame: the robot at q and a flat obstacle in front of link 4's side
+    d = paired.renderer.render(q, cam, surface=True).surface.copy()
+    d[~np.isfinite(d)] = 3.0
+    ys, xs = np.nonzero(np.isfinite(paired.renderer.render(q, cam).depth))
+    y, x = int(np.median(ys)), int(xs.max()) + 3
+    d[y - 4 : y + 5, x : x + 8] = 2.0
+    frame = DepthFrame(0.0, d.astype(np.float32), cam)
+    q_now = q + 0.003
+    a = paired.localize(q_now, frame, q_frames=q)  # one render_many call
+    f, _ = two_step.filter(frame, q)
+    b = two_step.update(q_now)
+    assert a.points, a.status
+    np.testing.assert_array_equal(a.distances[0].distance, b.distances[0].distance)
+    assert [p.link for p in a.points] == [p.link for p in b.points]
+    for p, r in zip(a.points, b.points, strict=True):
+        np.testing.assert_array_equal(p.position, r.position)

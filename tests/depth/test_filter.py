@@ -101,9 +101,14 @@ def test_numba_filter_equals_the_reference(seed: int) -> None:
     bg = np.where(rng.random((h, w)) < 0.5, rng.uniform(1, 5, (h, w)), 0).astype(np.float32)
     for r in (0, 1, 2):
         args = (dr, dv, ds, bg, 0.5, 4.5, 4.5, 0.03, 0.09, 0.04, r)
-        a, b = K.robot_filter(*args), N.robot_filter(*args)
+        found: list = []
+        a, b = K.robot_filter(*args), N.robot_filter(*args, found=found)
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
+        # the box the filter reports is the obstacles' bounding box
+        ys, xs = np.nonzero(a[0] < 4.5)
+        box = (ys.min(), ys.max(), xs.min(), xs.max()) if len(ys) else (h, -1, w, -1)
+        assert found == [box]
     assert set(np.unique(a[1])) <= {int(x) for x in Label}
 
 

@@ -62,17 +62,22 @@ def _jit(parallel: bool = False):  # type: ignore[no-untyped-def]
     return nb.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)
 
 
+@_jit()
+def _project_vertex(verts, vtf, tfs, fx, fy, cx, cy, out, i):  # type: ignore[no-untyped-def]
+    k = vtf[i]
+    x, y, z = verts[i, 0], verts[i, 1], verts[i, 2]
+    pz = tfs[k, 2, 0] * x + tfs[k, 2, 1] * y + tfs[k, 2, 2] * z + tfs[k, 2, 3]
+    px = tfs[k, 0, 0] * x + tfs[k, 0, 1] * y + tfs[k, 0, 2] * z + tfs[k, 0, 3]
+    py = tfs[k, 1, 0] * x + tfs[k, 1, 1] * y + tfs[k, 1, 2] * z + tfs[k, 1, 3]
+    out[i, 0] = fx * px / pz + cx
+    out[i, 1] = fy * py / pz + cy
+    out[i, 2] = pz
+
+
 @_jit(parallel=True)
 def _project(verts, vtf, tfs, fx, fy, cx, cy, out):  # type: ignore[no-untyped-def]
     for i in nb.prange(verts.shape[0]):
-        k = vtf[i]
-        x, y, z = verts[i, 0], verts[i, 1], verts[i, 2]
-        pz = tfs[k, 2, 0] * x + tfs[k, 2, 1] * y + tfs[k, 2, 2] * z + tfs[k, 2, 3]
-        px = tfs[k, 0, 0] * x + tfs[k, 0, 1] * y + tfs[k, 0, 2] * z + tfs[k, 0, 3]
-        py = tfs[k, 1, 0] * x + tfs[k, 1, 1] * y + tfs[k, 1, 2] * z + tfs[k, 1, 3]
-        out[i, 0] = fx * px / pz + cx
-        out[i, 1] = fy * py / pz + cy
-        out[i, 2] = pz
+        _project_vertex(verts, vtf, tfs, fx, fy, cx, cy, out, i)
 
 
 @_jit()
@@ -102,27 +107,32 @@ def _draw_rows(proj, faces, f, label, x0, x1, ya, yb, depth, ids):  # type: igno
                 ids[yi, xi] = label
 
 
+@_jit()
+def _face_box(proj, faces, height, width, znear, cull, box, f):  # type: ignore[no-untyped-def]
+    # box[f] = (x0, x1, y0, y1) of the pixel centres face f may cover; x0 > x1 when none
+    a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
+    box[f, 0], box[f, 1] = 1, 0
+    u0, v0, z0 = proj[a, 0], proj[a, 1], proj[a, 2]
+    u1, v1, z1 = proj[b, 0], proj[b, 1], proj[b, 2]
+    u2, v2, z2 = proj[c, 0], proj[c, 1], proj[c, 2]
+    if z0 < znear or z1 < znear or z2 < znear:
+        return
+    area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
+    if (area > -1e-12) if cull else (abs(area) < 1e-12):
+        return
+    x0 = max(math.ceil(min(u0, u1, u2)), 0)
+    x1 = min(math.floor(max(u0, u1, u2)), width - 1)
+    y0 = max(math.ceil(min(v0, v1, v2)), 0)
+    y1 = min(math.floor(max(v0, v1, v2)), height - 1)
+    if x0 > x1 or y0 > y1:
+        return
+    box[f, 0], box[f, 1], box[f, 2], box[f, 3] = x0, x1, y0, y1
+
+
 @_jit(parallel=True)
 def _setup(proj, faces, height, width, znear, cull, box):  # type: ignore[no-untyped-def]
-    # box[f] = (x0, x1, y0, y1) of the pixel centres a face may cover; x0 > x1 when none
     for f in nb.prange(faces.shape[0]):
-        a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
-        box[f, 0], box[f, 1] = 1, 0
-        u0, v0, z0 = proj[a, 0], proj[a, 1], proj[a, 2]
-        u1, v1, z1 = proj[b, 0], proj[b, 1], proj[b, 2]
-        u2, v2, z2 = proj[c, 0], proj[c, 1], proj[c, 2]
-        if z0 < znear or z1 < znear or z2 < znear:
-            continue
-        area = (u1 - u0) * (v2 - v0) - (u2 - u0) * (v1 - v0)
-        if (area > -1e-12) if cull else (abs(area) < 1e-12):
-            continue
-        x0 = max(math.ceil(min(u0, u1, u2)), 0)
-        x1 = min(math.floor(max(u0, u1, u2)), width - 1)
-        y0 = max(math.ceil(min(v0, v1, v2)), 0)
-        y1 = min(math.floor(max(v0, v1, v2)), height - 1)
-        if x0 > x1 or y0 > y1:
-            continue
-        box[f, 0], box[f, 1], box[f, 2], box[f, 3] = x0, x1, y0, y1
+        _face_box(proj, faces, height, width, znear, cull, box, f)
 
 
 @_jit()
@@ -136,12 +146,9 @@ def _compact(box):  # type: ignore[no-untyped-def]
     return out[:n]
 
 
-@_jit(parallel=True)
-def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent):  # type: ignore[no-untyped-def]
-    # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none)
-    box = np.empty((faces.shape[0], 4), np.int64)
-    _setup(proj, faces, height, width, znear, cull, box)
-    live = _compact(box)
+@_jit()
+def _extent(box, live, height, width, extent):  # type: ignore[no-untyped-def]
+    # extent: (y0, y1, x0, x1) bounding the boxes of the live faces (y0 > y1: none)
     extent[0], extent[1], extent[2], extent[3] = height, -1, width, -1
     for j in range(live.shape[0]):
         f = live[j]
@@ -149,6 +156,62 @@ def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids,
         extent[1] = max(extent[1], box[f, 3])
         extent[2] = min(extent[2], box[f, 0])
         extent[3] = max(extent[3], box[f, 1])
+
+
+@_jit()
+def _render_serial(
+    verts, vtf, tfs, faces, fid, fx, fy, cx, cy, height, width, znear, cull, depth, ids, extent
+):  # type: ignore[no-untyped-def]
+    # one image on one thread: the steps of _project and _rasterize, faces drawn in face order
+    # (as each band of _rasterize does), so the images are the same
+    proj = np.empty((verts.shape[0], 3))
+    for i in range(verts.shape[0]):
+        _project_vertex(verts, vtf, tfs, fx, fy, cx, cy, proj, i)
+    box = np.empty((faces.shape[0], 4), np.int64)
+    for f in range(faces.shape[0]):
+        _face_box(proj, faces, height, width, znear, cull, box, f)
+    live = _compact(box)
+    _extent(box, live, height, width, extent)
+    depth[:, :] = np.inf
+    ids[:, :] = -1
+    for j in range(live.shape[0]):
+        f = live[j]
+        _draw_rows(proj, faces, f, fid[f], box[f, 0], box[f, 1], box[f, 2], box[f, 3], depth, ids)
+
+
+@_jit(parallel=True)
+def _render_many(
+    verts, vtf, tfs, faces, fid, fx, fy, cx, cy, height, width, znear, cull, depth, ids, extent
+):  # type: ignore[no-untyped-def]
+    # tfs (N, L, 3, 4): one image per transform set, one thread per image
+    for i in nb.prange(tfs.shape[0]):
+        _render_serial(
+            verts,
+            vtf,
+            tfs[i],
+            faces,
+            fid,
+            fx,
+            fy,
+            cx,
+            cy,
+            height,
+            width,
+            znear,
+            cull,
+            depth[i],
+            ids[i],
+            extent[i],
+        )
+
+
+@_jit(parallel=True)
+def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent):  # type: ignore[no-untyped-def]
+    # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none)
+    box = np.empty((faces.shape[0], 4), np.int64)
+    _setup(proj, faces, height, width, znear, cull, box)
+    live = _compact(box)
+    _extent(box, live, height, width, extent)
     for y in nb.prange(height):
         for x in range(width):
             depth[y, x] = np.inf
@@ -196,11 +259,68 @@ def render(
     return depth, ids
 
 
+def render_many(
+    verts: np.ndarray,
+    vtf: np.ndarray,
+    tfs: np.ndarray,
+    faces: np.ndarray,
+    fid: np.ndarray,
+    fx: float,
+    fy: float,
+    cx: float,
+    cy: float,
+    height: int,
+    width: int,
+    znear: float,
+    cull: bool = True,
+    found: list[tuple[int, int, int, int]] | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Several images of the same meshes at once: ``tfs`` (N, L, 3, 4), one transform set per
+    image; returns (N, H, W) depth and ids, each image as :func:`render` draws it. The images
+    are rendered on separate threads (up to numba's thread count: the coarse split keeps both
+    cores busy where per-band parallelism of one small image costs more than it gains).
+    ``found`` gets each image's bounding box."""
+    n = tfs.shape[0]
+    depth = np.empty((n, height, width), np.float32)
+    ids = np.empty((n, height, width), np.int16)
+    extent = np.empty((n, 4), np.int64)
+    old = nb.get_num_threads()
+    nb.set_num_threads(max(1, min(n, old)))
+    try:
+        _render_many(
+            verts,
+            vtf,
+            np.ascontiguousarray(tfs),
+            faces,
+            fid,
+            fx,
+            fy,
+            cx,
+            cy,
+            height,
+            width,
+            znear,
+            cull,
+            depth,
+            ids,
+            extent,
+        )
+    finally:
+        nb.set_num_threads(old)
+    if found is not None:
+        found.extend((int(e[0]), int(e[1]), int(e[2]), int(e[3])) for e in extent)
+    return depth, ids
+
+
 @_jit(parallel=True)
-def _label(dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels):  # type: ignore[no-untyped-def]
+def _label(
+    dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels, rlo, rhi
+):  # type: ignore[no-untyped-def]
+    # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none)
     h, w = dr.shape
     md = np.float32(max_depth)
     for y in nb.prange(h):
+        lo, hi = w, -1
         for x in range(w):
             d = dr[y, x]
             lab = OBSTACLE
@@ -215,53 +335,67 @@ def _label(dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin
             elif bg[y, x] > 0 and d >= bg[y, x] - bg_margin:
                 lab = BACKGROUND
             labels[y, x] = lab
-            df[y, x] = d if lab == OBSTACLE else md
+            if lab == OBSTACLE:
+                df[y, x] = d
+                lo = min(lo, x)
+                hi = x
+            else:
+                df[y, x] = md
+        rlo[y], rhi[y] = lo, hi
 
 
-@_jit(parallel=True)
-def _erode(src, r, max_depth, out):  # type: ignore[no-untyped-def]
-    # grey erosion of the obstacles (max filter): only obstacle pixels can stay below max_depth
-    h, w = src.shape
+@_jit()
+def _open(df, r, max_depth, rlo, rhi, tmp):  # type: ignore[no-untyped-def]
+    # grey opening of the obstacles in place: erosion (max filter) then dilation (min filter).
+    # Only pixels labelled OBSTACLE (columns rlo[y]..rhi[y] of row y) are below max_depth, so
+    # only they can stay below it after the erosion, and the opening only raises values: the
+    # work is confined to those ranges. Serial: the obstacle pixels are few.
+    h, w = df.shape
     md = np.float32(max_depth)
-    for y in nb.prange(h):
-        for x in range(w):
-            m = src[y, x]
+    for y in range(h):  # erosion into tmp (tmp is read only where written)
+        for x in range(rlo[y], rhi[y] + 1):
+            m = df[y, x]
             if m >= md:
-                out[y, x] = md
+                tmp[y, x] = md
                 continue
             for dy in range(-r, r + 1):
                 yy = min(max(y + dy, 0), h - 1)
                 for dx in range(-r, r + 1):
                     xx = min(max(x + dx, 0), w - 1)
-                    m = max(m, src[yy, xx])
-            out[y, x] = m
-
-
-@_jit()
-def _dilate_scatter(src, r, max_depth, out):  # type: ignore[no-untyped-def]
-    # grey dilation (min filter) by scattering the few pixels below max_depth; out holds
-    # max_depth on entry. Serial: neighbours overlap; the pixels are few.
-    h, w = src.shape
-    md = np.float32(max_depth)
-    for y in range(h):
-        for x in range(w):
-            m = src[y, x]
+                    m = max(m, df[yy, xx])
+            tmp[y, x] = m
+    for y in range(h):  # every pixel at max_depth again ...
+        for x in range(rlo[y], rhi[y] + 1):
+            df[y, x] = md
+    for y in range(h):  # ... then the dilation, by scattering the eroded pixels
+        for x in range(rlo[y], rhi[y] + 1):
+            m = tmp[y, x]
             if m >= md:
                 continue
             for yy in range(max(y - r, 0), min(y + r, h - 1) + 1):
                 for xx in range(max(x - r, 0), min(x + r, w - 1) + 1):
-                    if m < out[yy, xx]:
-                        out[yy, xx] = m
+                    if m < df[yy, xx]:
+                        df[yy, xx] = m
 
 
-@_jit(parallel=True)
-def _relabel(df, max_depth, labels):  # type: ignore[no-untyped-def]
-    h, w = df.shape
+@_jit()
+def _relabel(df, max_depth, labels, rlo, rhi, box):  # type: ignore[no-untyped-def]
+    # obstacle pixels the opening removed are speckle; box: (y0, y1, x0, x1) of those kept
+    h = df.shape[0]
     md = np.float32(max_depth)
-    for y in nb.prange(h):
-        for x in range(w):
-            if labels[y, x] == OBSTACLE and df[y, x] >= md:
+    y0, y1, x0, x1 = h, -1, df.shape[1], -1
+    for y in range(h):
+        for x in range(rlo[y], rhi[y] + 1):
+            if labels[y, x] != OBSTACLE:
+                continue
+            if df[y, x] >= md:
                 labels[y, x] = SPECKLE
+            else:
+                y0 = min(y0, y)
+                y1 = y
+                x0 = min(x0, x)
+                x1 = max(x1, x)
+    box[0], box[1], box[2], box[3] = y0, y1, x0, x1
 
 
 def robot_filter(
@@ -276,17 +410,39 @@ def robot_filter(
     rim_tol: float,
     bg_margin: float,
     open_radius: int,
+    found: list[tuple[int, int, int, int]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
+    """The backend's ``robot_filter``; ``found``: a list that gets the bounding box
+    ``(y0, y1, x0, x1)`` of the obstacle pixels of ``df`` (``y0 > y1``: none)."""
+    h = dr.shape[0]
+    box = np.empty(4, np.int64)
     with _team():
         df = np.empty(dr.shape, np.float32)
         labels = np.empty(dr.shape, np.uint8)
-        _label(dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels)
+        rlo = np.empty(h, np.int64)
+        rhi = np.empty(h, np.int64)
+        _label(
+            dr,
+            dv,
+            ds,
+            bg,
+            near,
+            far,
+            max_depth,
+            surface_tol,
+            rim_tol,
+            bg_margin,
+            df,
+            labels,
+            rlo,
+            rhi,
+        )
         if open_radius > 0:
-            tmp = np.empty_like(df)
-            _erode(df, open_radius, max_depth, tmp)
-            df = np.full(dr.shape, np.float32(max_depth), np.float32)
-            _dilate_scatter(tmp, open_radius, max_depth, df)
-            _relabel(df, max_depth, labels)
+            _open(df, open_radius, max_depth, rlo, rhi, np.empty_like(df))
+        # (the opening left every OBSTACLE pixel it did not remove below max_depth)
+        _relabel(df, max_depth, labels, rlo, rhi, box)
+    if found is not None:
+        found.append((int(box[0]), int(box[1]), int(box[2]), int(box[3])))
     return df, labels
 
 

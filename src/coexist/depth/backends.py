@@ -18,6 +18,10 @@ open_radius) -> (df, labels)``
     the robot filter with its label image.
 ``distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho) -> (dist, arg)``
     depth-space distances of every candidate robot pixel to the nearest obstacle pixel.
+
+Optionally ``render_many`` (``tfs`` stacked (N, L, 3, 4), arrays (N, H, W)): several images
+at once, e.g. the robot at a frame's and at the current configuration, each image the one
+``render`` gives.
 """
 
 from __future__ import annotations
@@ -38,6 +42,9 @@ class Backend(NamedTuple):
     render: Callable[..., tuple[np.ndarray, np.ndarray]]
     robot_filter: Callable[..., tuple[np.ndarray, np.ndarray]]
     distances: Callable[..., tuple[np.ndarray, np.ndarray]]
+    #: several images of one mesh set at once (``tfs`` (N, L, 3, 4) -> (N, H, W) arrays), where
+    #: the backend has a faster way than one ``render`` after the other; None: it has not
+    render_many: Callable[..., tuple[np.ndarray, np.ndarray]] | None = None
 
 
 def _numpy_render(
@@ -77,7 +84,7 @@ def _load_numba() -> Backend:
         ) from exc
     from coexist.depth import _numba_kernels as K
 
-    return Backend("numba", K.render, K.robot_filter, K.distances)
+    return Backend("numba", K.render, K.robot_filter, K.distances, K.render_many)
 
 
 def _load_cuda() -> Backend:

@@ -223,6 +223,8 @@ class RobotFilter:
                 f"{frame.depth.shape}"
             )
         bg = bgm.depth if bgm is not None else _zeros_like(frame.depth)
+        found: list[tuple[int, int, int, int]] = []
+        extra = {"found": found} if self.backend.name == "numba" else {}
         df, labels = self.backend.robot_filter(
             frame.depth,
             virtual.depth,
@@ -235,10 +237,13 @@ class RobotFilter:
             self.rim_tol,
             self.background_margin,
             self.open_radius,
+            **extra,
         )
-        return FilteredFrame(
-            frame.t, df, labels, cam, virtual.q, md, seconds=time.perf_counter() - t0
-        )
+        out = FilteredFrame(frame.t, df, labels, cam, virtual.q, md, seconds=0.0)
+        if found:  # the backend knows the obstacles' bounding box: no scan for it later
+            object.__setattr__(out, "_obstacle_box", found[0])
+        object.__setattr__(out, "seconds", time.perf_counter() - t0)
+        return out
 
 
 _CONST: dict[tuple[tuple[int, ...], float], np.ndarray] = {}

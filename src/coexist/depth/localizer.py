@@ -279,6 +279,21 @@ class ContactLocalizer:
                 qi = self.history.at(frame.t)
             else:
                 qi = q
+            qi = self.robot.check_q(qi)
+            if (
+                self.backend.render_many is not None
+                and not self.label_surface
+                and not np.array_equal(qi, q)
+            ):
+                # the robot at the frame's and at the current configuration in one call (numba:
+                # one thread each)
+                v_frame, v_now = self.renderer.render_many([qi, q], frame.camera)
+                filtered = self.filter_.apply(frame, v_frame)
+                self._filtered[frame.camera.name] = filtered
+                t_render += v_frame.seconds + v_now.seconds
+                t_filter += filtered.seconds
+                reuse[frame.camera.name] = v_now
+                continue
             filtered, virtual = self.filter(frame, qi)
             t_render += virtual.seconds
             t_filter += filtered.seconds

@@ -319,6 +319,46 @@ class VirtualRenderer:
             found[0] if found else None,
         )
 
+    def render_many(self, qs: Sequence[np.ndarray], camera: Camera) -> list[VirtualImage]:
+        """The padded robot at each configuration of ``qs`` [rad] seen by ``camera`` (no
+        unpadded surface), each image the one :meth:`render` gives; in one call where the
+        backend renders several images at once (numba: one thread per image). Each image's
+        ``seconds`` is its share of the time spent."""
+        t0 = time.perf_counter()
+        if not isinstance(camera, Camera):
+            raise InputError(f"camera must be a coexist Camera, got {type(camera).__name__}")
+        many = self.backend.render_many
+        if many is None or len(qs) < 2:
+            return [self.render(q, camera, surface=False) for q in qs]
+        checked = [self.robot.check_q(q) for q in qs]
+        tfs = np.stack([self._transforms(q, camera)[1] for q in checked])
+        k = camera.intrinsics
+        p = self._padded
+        found: list[tuple[int, int, int, int]] = []
+        depth, ids = many(
+            p.verts,
+            p.vtf,
+            tfs,
+            p.faces,
+            p.fid,
+            k.fx,
+            k.fy,
+            k.cx,
+            k.cy,
+            k.height,
+            k.width,
+            self.znear,
+            self.cull,
+            found=found,
+        )
+        share = (time.perf_counter() - t0) / len(checked)
+        return [
+            VirtualImage(
+                depth[i], ids[i], None, None, camera, q.copy(), self.link_names, share, found[i]
+            )
+            for i, q in enumerate(checked)
+        ]
+
     def surface_point(self, q: np.ndarray, link: str, point: np.ndarray) -> np.ndarray:
         """(3,) the point of ``link``'s real (unpadded, full-resolution) surface nearest to the
         world ``point`` [m] at configuration ``q`` [rad]."""
