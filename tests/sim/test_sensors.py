@@ -101,7 +101,7 @@ def test_noise_kernel_matches_numpy_reference(world: World) -> None:
     for noise in (KinectNoise(), KinectNoise(flying=0.0, quantization=0.0), KinectNoise.off()):
         for d in (exact, synth):
             d32 = np.ascontiguousarray(d, np.float32)
-            draws = noise.draws(d32.shape, rng)
+            draws = noise.draws(d32, near, far, rng)
             params = noise._params(near, far)
             want = apply_noise_numpy(d32, *draws, noise.enabled, *params)
             got = np.empty(d32.shape, np.float32)
@@ -113,7 +113,8 @@ def test_noise_kernel_matches_numpy_reference(world: World) -> None:
     noise = KinectNoise()
     a = noise.apply(exact, near, far, np.random.default_rng(11))
     g = np.random.default_rng(11)
-    want = apply_noise_numpy(exact, *noise.draws(exact.shape, g), True, *noise._params(near, far))
+    draws = noise.draws(exact, near, far, g)
+    want = apply_noise_numpy(exact, *draws, True, *noise._params(near, far))
     np.testing.assert_array_equal(a, want)
     np.testing.assert_array_equal(a, _original_noise(noise, exact, near, far, 11))
     np.testing.assert_array_equal(
@@ -127,26 +128,29 @@ def test_noise_kernel_matches_numpy_reference(world: World) -> None:
 
 
 def _original_noise(noise: KinectNoise, depth: np.ndarray, near: float, far: float, seed: int):  # type: ignore[no-untyped-def]
-    """The noise model as first written (all NumPy, float64), to pin the fast one to it."""
+    """The noise model written plainly (all NumPy, float64; one draw of each kind per pixel
+    in range, in raster order), to pin the fast one to it."""
     rng = np.random.default_rng(seed)
     d = np.asarray(depth, dtype=np.float64)
     out = d.copy()
-    h, w = d.shape
+    valid = (d >= near) & (d <= far)
+    m = int(valid.sum())
+    u, mix, n, r = (np.zeros(d.shape) for _ in range(4))
+    u[valid] = rng.random(m)
+    mix[valid] = rng.random(m)
+    n[valid] = rng.standard_normal(m)
+    r[valid] = rng.random(m)
     pad = np.pad(d, 1, mode="edge")
     nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
     jump = np.abs(nbrs - d)
     k = np.argmax(jump, axis=0)
     edge = np.take_along_axis(jump, k[None], 0)[0] > noise.edge_threshold
     other = np.take_along_axis(nbrs, k[None], 0)[0]
-    u = rng.random((h, w))
     fly = edge & (u < noise.flying)
-    mix = rng.random((h, w))
     out = np.where(fly, d + mix * (other - d), out)
-    out = out + rng.standard_normal((h, w)) * (noise.sigma0 + noise.sigma2 * out * out)
-    lost = (rng.random((h, w)) < noise.missing) | (
-        edge & ~fly & (u < noise.flying + noise.edge_missing)
-    )
+    out = out + n * (noise.sigma0 + noise.sigma2 * out * out)
+    lost = (r < noise.missing) | (edge & ~fly & (u < noise.flying + noise.edge_missing))
     out[lost] = 0.0
     out = np.rint(out / noise.quantization) * noise.quantization
-    out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
+    out[~valid | ~((out >= near) & (out <= far))] = 0.0
     return out.astype(np.float32)

@@ -7,9 +7,11 @@ Keys (stable; units in the names):
 - ``detection.false_alarms``: detection onsets with no true contact within the preceding
   0.1 s or during the detection.
 - ``detection.missed``: true contact events never detected while they last.
-- ``localization.error_m_median``, ``localization.error_m_p95``: distance between the estimated
-  and the true contact point [m] over ticks with a true contact and an estimated point.
-- ``localization.link_accuracy``: fraction of those ticks with the right link.
+- ``localization.error_m_median``, ``localization.error_m_p95``: distance from the estimated
+  contact point to the nearest of the true contacts [m] over ticks with a true contact and an
+  estimated point (one true contact: its position; a hand or a box on two links at once is
+  one contact, Remark 2, and either touch point is right).
+- ``localization.link_accuracy``: fraction of those ticks whose estimated link is touched.
 - ``force.error_n_median``, ``force.rel_error_median``: ``|F_est - F_true|`` [N] and relative,
   over ticks where the contact is detected, a point is estimated and ``|F_true| > 2 N``.
 - ``force.rel_error_observable_median``: the same against the part of the true force that the
@@ -93,8 +95,12 @@ def compute_metrics(
     has_point = ~np.isnan(log["point_est"][:, 0])
     in_contact = f_true > contact_threshold_n
     sel = has_point & in_contact
-    loc_err = np.linalg.norm(log["point_est"][sel] - log["point_true"][sel], axis=1)
-    link_ok = log["link_est"][sel] == log["link_true"][sel]
+    if "point_error" in log:
+        loc_err = log["point_error"][sel]
+        link_ok = log["link_touched"][sel].astype(bool)
+    else:  # a log of an older run: against the force-weighted mean contact
+        loc_err = np.linalg.norm(log["point_est"][sel] - log["point_true"][sel], axis=1)
+        link_ok = log["link_est"][sel] == log["link_true"][sel]
     fsel = det & has_point & (f_true > 2.0)
     ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
     frel = ferr / f_true[fsel]

@@ -316,6 +316,13 @@ def run_scenario(
                 link_true = max(by_link, key=by_link.__getitem__)
             else:
                 p_true, link_true = np.full(3, np.nan), ""
+            # against the true contact nearest to the estimate (a hand on two links at once
+            # is one contact, Remark 2: either link and either touch point is right)
+            if truth and point is not None:
+                point_error = min(float(np.linalg.norm(point.position - c.position)) for c in truth)
+                link_touched = point.link in {c.link for c in truth}
+            else:
+                point_error, link_touched = np.nan, False
             log.add(
                 t=s.t,
                 q=s.q,
@@ -332,6 +339,8 @@ def run_scenario(
                 link_est=point.link if point is not None else "",
                 point_true=p_true,
                 link_true=link_true,
+                point_error=point_error,
+                link_touched=link_touched,
                 state=STATE_CODES[out.state],
                 x=out.x,
                 x_d=out.x_d,

@@ -128,7 +128,10 @@ class VisionPipeline:
                         k = cam.intrinsics
                         depth = noise.apply(r.depth(job.data, cam.name), k.near, k.far, rng)
                         frame = DepthFrame(job.t, depth, cam)
-                        out.append(rfilter.apply(frame, virtual.render(job.q, cam, surface=True)))
+                        # padded only: d_f is the same; the labels tell robot from shadow by
+                        # RobotFilter.rim_tol (an unpadded render would cost another 1 ms)
+                        virt = virtual.render(job.q, cam, surface=False)
+                        out.append(rfilter.apply(frame, virt))
                     job.result = out
                     self.seconds.append(time.perf_counter() - t0)
                 except BaseException as exc:

@@ -57,14 +57,21 @@ class KinectNoise:
         """No noise: the rendered depth, with only the range limits applied."""
         return cls(enabled=False)
 
-    def draws(self, shape: tuple[int, int], rng: np.random.Generator) -> tuple[np.ndarray, ...]:
-        """The random arrays one :meth:`apply` of an image of ``shape`` uses, drawn from ``rng``
-        in this order: ``u`` (edge events), ``mix`` (flying values) uniform in [0, 1), ``n``
-        standard normal, ``r`` (random missing) uniform, all (H, W) float64."""
-        u = rng.random(shape)
-        mix = rng.random(shape)
-        n = rng.standard_normal(shape)
-        r = rng.random(shape)
+    def draws(
+        self, depth: np.ndarray, near: float, far: float, rng: np.random.Generator
+    ) -> tuple[np.ndarray, ...]:
+        """The random arrays one :meth:`apply` of the exact image ``depth`` [m] uses, drawn from
+        ``rng`` in this order: ``u`` (edge events), ``mix`` (flying values) uniform in [0, 1),
+        ``n`` standard normal, ``r`` (random missing) uniform; each (M,) float64 with one value
+        per pixel inside ``[near, far]`` [m], in raster order (a pixel out of range reads 0
+        whatever its noise, so it draws none: at 2.2 m from a Kinect most of the image is
+        beyond its range)."""
+        d = np.asarray(depth)
+        m = int(np.count_nonzero((d >= near) & (d <= far)))
+        u = rng.random(m)
+        mix = rng.random(m)
+        n = rng.standard_normal(m)
+        r = rng.random(m)
         return u, mix, n, r
 
     def _params(self, near: float, far: float) -> tuple[float, ...]:
@@ -98,9 +105,9 @@ class KinectNoise:
         if d.ndim != 2:
             raise InputError(f"depth must be an (H, W) image, got shape {d.shape}")
         if self.enabled:
-            u, mix, n, r = self.draws(d.shape, rng)
+            u, mix, n, r = self.draws(d, near, far, rng)
         else:
-            u = mix = n = r = np.zeros((0, 0))
+            u = mix = n = r = np.zeros(0)
         kernel = _noise_kernel()
         if kernel is None:
             return apply_noise_numpy(d, u, mix, n, r, self.enabled, *self._params(near, far))
@@ -127,10 +134,16 @@ def apply_noise_numpy(
     quantization: float,
 ) -> np.ndarray:
     """NumPy reference of the Kinect noise (see :meth:`KinectNoise.apply`) for given random
-    arrays; float64 arithmetic, float32 result."""
+    arrays (one value per in-range pixel, see :meth:`KinectNoise.draws`); float64 arithmetic,
+    float32 result."""
     d = np.asarray(depth, dtype=np.float64)
     out = d.copy()
     if enabled:
+        valid = (d >= near) & (d <= far)
+        if valid.sum() != len(u):
+            raise InputError(f"{valid.sum()} pixels in range but {len(u)} random values")
+        # the draws spread over the image (out-of-range pixels get zeros, and read 0 anyway)
+        u, mix, n, r = (_spread(a, valid) for a in (u, mix, n, r))
         # largest jump to a 4-neighbour (first of up, down, left, right), that neighbour's depth
         pad = np.pad(d, 1, mode="edge")
         nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
@@ -147,6 +160,12 @@ def apply_noise_numpy(
             out = np.rint(out / quantization) * quantization
     out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
     return out.astype(np.float32)
+
+
+def _spread(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    out = np.zeros(mask.shape)
+    out[mask] = values
+    return out
 
 
 _KERNEL: list[object] = []
@@ -166,10 +185,15 @@ def _noise_kernel():  # type: ignore[no-untyped-def]
     def kernel(d, u, mix, n, r, enabled, near, far, s0, s2, miss, thr, emiss, flying, qz, out):  # type: ignore[no-untyped-def]
         h, w = d.shape
         lim = flying + emiss
+        i = -1  # index of the pixel's draws: the in-range pixels in raster order
         for y in range(h):
             ya, yb = max(y - 1, 0), min(y + 1, h - 1)
             for x in range(w):
                 z = float(d[y, x])
+                if not (z >= near and z <= far):
+                    out[y, x] = 0.0
+                    continue
+                i += 1
                 o = z
                 if enabled:
                     # the largest jump to a neighbour, first of up, down, left, right (NaN
@@ -190,16 +214,16 @@ def _noise_kernel():  # type: ignore[no-untyped-def]
                             best = jp
                             other = nz
                     edge = best > thr
-                    uu = u[y, x]
+                    uu = u[i]
                     fly = edge and uu < flying
                     if fly:
-                        o = z + mix[y, x] * (other - z)
-                    o = o + n[y, x] * (s0 + s2 * o * o)
-                    if r[y, x] < miss or (edge and not fly and uu < lim):
+                        o = z + mix[i] * (other - z)
+                    o = o + n[i] * (s0 + s2 * o * o)
+                    if r[i] < miss or (edge and not fly and uu < lim):
                         o = 0.0
                     if qz > 0:
                         o = np.rint(o / qz) * qz
-                if not (z >= near and z <= far and o >= near and o <= far):
+                if not (o >= near and o <= far):
                     o = 0.0
                 out[y, x] = o
 
