@@ -218,14 +218,14 @@ _DIST: dict[str, np.ndarray] = {}
 
 
 def test_distance_against_mujoco_geom_distance() -> None:
-    # measured here: |error| median 0.7 cm, 87 % within 2 cm; misses are under-estimates
+    # measured here: 90 % within 2 cm (27 of 30); the misses are under-estimates
     err = np.abs(_distance_errors())
     assert np.median(err) <= 0.01
     assert np.mean(err <= 0.02) >= 0.7
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bar not met yet: 13 % of separations are off by > 2 cm, nearly all "
+    reason="issue 4 bar not met yet: 10 % of separations are off by > 2 cm, nearly all "
     "under-estimates where the hand is in front of the padding's rim (occlusion rule)",
     strict=False,
 )

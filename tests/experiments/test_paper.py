@@ -73,9 +73,10 @@ def test_detection_and_task_metrics(paper):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not met yet; measured here (2-core Xeon): localisation median 2.4-4.0 cm, link "
-    "accuracy 75-90 %, force error median 22-26 % (15-21 % of the observable part: contacts on "
-    "link 3 give a rank-2 J_c)",
+    reason="not met yet; measured here (2-core Xeon): localisation median 4.7 cm, link "
+    "accuracy 86 %, force error median 26 % (19 % of the observable part: contacts on link 3 "
+    "give a rank-2 J_c). By phase: the hand on link 3 0.9 cm / 99 %; the box on link 5, which "
+    "the camera behind the robot sees only past links 3-4, 8 cm / 31 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper
