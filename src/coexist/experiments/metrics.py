@@ -14,9 +14,10 @@ Keys (stable; units in the names):
 - ``localization.link_accuracy``: fraction of those ticks whose estimated link is touched.
 - ``force.error_n_median``, ``force.rel_error_median``: ``|F_est - F_true|`` [N] and relative,
   over ticks where the contact is detected, a point is estimated and ``|F_true| > 2 N``.
-- ``force.rel_error_observable_median``: the same against the part of the true force that the
-  contact Jacobian can observe (its projection on the observable subspace; SPEC section 2: only
-  components outside the null space of ``J_c^T`` are observable, e.g. on the LWR4+'s link 3).
+- ``force.rel_error_observable_median``: the same between the parts of the estimated and the
+  true force that the contact Jacobian can observe (projections on the observable subspace;
+  SPEC section 2: only components outside the null space of ``J_c^T`` are observable, e.g. on
+  the LWR4+'s link 3).
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
   those states [m] (idle: after the first second and away from a resume by 1 s).
 - ``states``: list of ``{t, state}`` at each change of controller state.
@@ -111,8 +112,9 @@ def compute_metrics(
             F = log["force_true"][k]
             Fo = B @ (B.T @ F)
             n = float(np.linalg.norm(Fo))
-            if n > 1.0:
-                obs_rel.append(float(np.linalg.norm(log["force_est"][k] - Fo)) / n)
+            if n > 1.0:  # the estimate's observable part against the truth's
+                Fe = B @ (B.T @ log["force_est"][k])
+                obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
     # idle ticks away from the start and from a return to idle (the resume blend)
