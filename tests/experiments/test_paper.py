@@ -73,10 +73,11 @@ def test_detection_and_task_metrics(paper):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not met yet; measured here (2-core Xeon): localisation median 4.7 cm, link "
-    "accuracy 86 %, force error median 26 % (19 % of the observable part: contacts on link 3 "
-    "give a rank-2 J_c). By phase: the hand on link 3 0.9 cm / 99 %; the box on link 5, which "
-    "the camera behind the robot sees only past links 3-4, 8 cm / 31 %",
+    reason="not met yet; measured here (2-core Xeon): localisation median 3.2 cm, link "
+    "accuracy 91 %, force error median 29 % (17 % of the observable part: contacts on link 3 "
+    "give a rank-2 J_c with a 10 cm lever arm). By phase: the hand on link 3 1.0 cm / 100 %; "
+    "the push on link 6 7.4 cm / 56 %; the box on link 5 3.3 cm / 64 %; the wedge 6.2 cm / "
+    "100 % (the box presses where the camera cannot see)",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper
