@@ -214,3 +214,36 @@ def test_localize_with_one_paired_render_equals_the_two_step_path() -> None:
     assert [p.link for p in a.points] == [p.link for p in b.points]
     for p, r in zip(a.points, b.points, strict=True):
         np.testing.assert_array_equal(p.position, r.position)
+
+
+def test_update_drawing_only_near_the_obstacles_gives_the_same_distances() -> None:
+    from coexist.depth.camera import KINECT_V2, look_at
+    from coexist.depth.distances import depth_distances
+    from coexist.depth.frame import DepthFrame
+    from coexist.depth.localizer import ContactLocalizer
+    from coexist.robot import load_robot
+
+    robot = load_robot("lwr4p")
+    cam = Camera(KINECT_V2, look_at([2.2, 0.0, 1.6], [-0.3, 0.0, 0.45]))
+    q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
+    loc = ContactLocalizer(robot, backend="numba")
+    full = loc.renderer.render(q, cam)
+    d = full.surface.copy()
+    d[~np.isfinite(d)] = 0.0  # no data: the obstacle below is the only one
+    ys, xs = np.nonzero(np.isfinite(full.depth))
+    y, x = int(np.median(ys)), int(xs.max()) + 3
+    d[y - 4 : y + 5, x : x + 8] = 2.0  # an obstacle beside the arm
+    loc.filter(DepthFrame(0.0, d.astype(np.float32), cam), q)
+    q_now = q + 0.01
+    res = loc.update(q_now)  # draws only near the obstacle
+    v = res.distances[0].virtual
+    assert v.clipped and np.isfinite(v.depth).sum() < 0.5 * np.isfinite(full.depth).sum()
+    whole = loc.renderer.render(q_now, cam, surface=False)
+    ref = depth_distances(whole, loc.filtered_frames[cam.name], loc.candidate, loc.rho, "numba")
+    assert np.isfinite(ref.distance).any()
+    np.testing.assert_array_equal(res.distances[0].distance, ref.distance)
+    np.testing.assert_array_equal(res.distances[0].nearest, ref.nearest)
+    # where it draws, it draws what the whole render has
+    drawn = np.isfinite(v.depth)
+    np.testing.assert_array_equal(v.depth[drawn], whole.depth[drawn])
+    np.testing.assert_array_equal(v.link_id[drawn], whole.link_id[drawn])

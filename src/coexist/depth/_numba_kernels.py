@@ -205,12 +205,30 @@ def _render_many(
         )
 
 
+@_jit()
+def _clip_faces(box, live, clip):  # type: ignore[no-untyped-def]
+    # the live faces' boxes cut to clip (y0, y1, x0, x1); faces outside it dropped. Drawing a
+    # face only inside its cut box gives, inside clip, the pixels of the full drawing.
+    out = np.empty(live.shape[0], np.int64)
+    n = 0
+    for j in range(live.shape[0]):
+        f = live[j]
+        x0, x1 = max(box[f, 0], clip[2]), min(box[f, 1], clip[3])
+        y0, y1 = max(box[f, 2], clip[0]), min(box[f, 3], clip[1])
+        if x0 <= x1 and y0 <= y1:
+            box[f, 0], box[f, 1], box[f, 2], box[f, 3] = x0, x1, y0, y1
+            out[n] = f
+            n += 1
+    return out[:n]
+
+
 @_jit(parallel=True)
-def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent):  # type: ignore[no-untyped-def]
-    # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none)
+def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent, clip):  # type: ignore[no-untyped-def]
+    # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none); clip: only pixels
+    # in rows clip[0]..clip[1], columns clip[2]..clip[3] are drawn
     box = np.empty((faces.shape[0], 4), np.int64)
     _setup(proj, faces, height, width, znear, cull, box)
-    live = _compact(box)
+    live = _clip_faces(box, _compact(box), clip)
     _extent(box, live, height, width, extent)
     for y in nb.prange(height):
         for x in range(width):
@@ -243,20 +261,53 @@ def render(
     znear: float,
     cull: bool = True,
     found: list[tuple[int, int, int, int]] | None = None,
+    near: tuple[tuple[int, int, int, int], float] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The backend's ``render``; ``found``: a list that gets the bounding box
-    ``(y0, y1, x0, x1)`` of the faces drawn (every pixel drawn is in it; ``y0 > y1``: none)."""
+    ``(y0, y1, x0, x1)`` of the faces drawn (every pixel drawn is in it; ``y0 > y1``: none).
+
+    ``near``: ``(box, rho)`` to draw only the pixels whose surveillance window (half-side
+    ``rho`` [m], see :func:`distances`) can reach an obstacle pixel of ``box`` (rows y0..y1,
+    columns x0..x1); the rest stays empty. Depth-space distances are the same as with the whole
+    image: a pixel's window is no wider than at the robot's nearest vertex."""
     extent = np.empty(4, np.int64)
     with _team():
         proj = np.empty((verts.shape[0], 3))
         _project(verts, vtf, tfs, fx, fy, cx, cy, proj)
         depth = np.empty((height, width), np.float32)
         ids = np.empty((height, width), np.int16)
+        clip = _near_clip(proj, near, fx, fy, height, width, znear)
         nbands = max(1, min(height, 4 * nb.get_num_threads()))
-        _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent)
+        _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent, clip)
     if found is not None:
         found.append((int(extent[0]), int(extent[1]), int(extent[2]), int(extent[3])))
     return depth, ids
+
+
+def _near_clip(
+    proj: np.ndarray,
+    near: tuple[tuple[int, int, int, int], float] | None,
+    fx: float,
+    fy: float,
+    height: int,
+    width: int,
+    znear: float,
+) -> np.ndarray:
+    """(y0, y1, x0, x1) of the pixels to draw for ``near`` (see :func:`render`)."""
+    full = np.array([0, height - 1, 0, width - 1], np.int64)
+    if near is None:
+        return full
+    (y0, y1, x0, x1), rho = near
+    if y0 > y1 or x0 > x1:
+        return np.array([height, -1, width, -1], np.int64)  # no obstacle: nothing to draw
+    z = proj[:, 2]
+    zmin = float(z[z >= znear].min()) if np.any(z >= znear) else np.inf
+    # the widest window a robot pixel can have (the distance kernel's _half at zmin), + 1 px
+    hx, hy = _half(zmin, fx, rho, width) + 1, _half(zmin, fy, rho, height) + 1
+    return np.array(
+        [max(y0 - hy, 0), min(y1 + hy, height - 1), max(x0 - hx, 0), min(x1 + hx, width - 1)],
+        np.int64,
+    )
 
 
 def render_many(

@@ -360,7 +360,9 @@ class ContactLocalizer:
             any_valid = any_valid or self._any_valid(filtered)
             virtual = reuse.get(name)
             if virtual is None:
-                virtual = self.renderer.render(q, filtered.camera, surface=False)
+                # only the part of the robot whose windows can reach the frame's obstacles
+                near = (filtered.obstacle_box(), self.rho)
+                virtual = self.renderer.render(q, filtered.camera, surface=False, near=near)
                 t_render += virtual.seconds
             di = depth_distances(virtual, filtered, self.candidate, self.rho, self.backend)
             t_dist += di.seconds

@@ -47,6 +47,8 @@ class VirtualImage:
         seconds: time spent rendering [s].
         box: ``(y0, y1, x0, x1)`` rows and columns (inclusive) bounding every padded robot
             pixel (``y0 > y1``: none) when the backend reports it; None: unknown.
+        clipped: True when only the pixels near given obstacles were drawn (see
+            :meth:`VirtualRenderer.render`): the padded image is then not the whole robot.
     """
 
     depth: np.ndarray  # (H, W) float32 [m]
@@ -58,6 +60,7 @@ class VirtualImage:
     link_names: tuple[str, ...]
     seconds: float = 0.0
     box: tuple[int, int, int, int] | None = None
+    clipped: bool = False
 
     @property
     def mask(self) -> np.ndarray:
@@ -290,8 +293,19 @@ class VirtualRenderer:
         tfs = np.ascontiguousarray((camera.world_to_camera @ poses)[:, :3])
         return poses, tfs
 
-    def render(self, q: np.ndarray, camera: Camera, surface: bool = True) -> VirtualImage:
-        """The virtual images at ``q`` [rad] seen by ``camera`` (``surface``: also unpadded)."""
+    def render(
+        self,
+        q: np.ndarray,
+        camera: Camera,
+        surface: bool = True,
+        near: tuple[tuple[int, int, int, int], float] | None = None,
+    ) -> VirtualImage:
+        """The virtual images at ``q`` [rad] seen by ``camera`` (``surface``: also unpadded).
+
+        ``near``: ``(box, rho)``, an obstacle box ``(y0, y1, x0, x1)`` [px] and a surveillance
+        half-side [m]: the padded image may then hold only the pixels whose surveillance window
+        reaches the box (the numba backend draws no others; ``VirtualImage.clipped``), which is
+        all the depth-space distances to those obstacles need."""
         t0 = time.perf_counter()
         q = self.robot.check_q(q)
         if not isinstance(camera, Camera):
@@ -301,7 +315,9 @@ class VirtualRenderer:
         args = (k.fx, k.fy, k.cx, k.cy, k.height, k.width, self.znear, self.cull)
         p = self._padded
         found: list[tuple[int, int, int, int]] = []
-        extra = {"found": found} if self.backend.name == "numba" else {}
+        extra: dict = {}
+        if self.backend.name == "numba":
+            extra = {"found": found, "near": near}
         depth, ids = self.backend.render(p.verts, p.vtf, tfs, p.faces, p.fid, *args, **extra)
         sd = sid = None
         if surface:
@@ -317,6 +333,7 @@ class VirtualRenderer:
             self.link_names,
             time.perf_counter() - t0,
             found[0] if found else None,
+            near is not None and self.backend.name == "numba",
         )
 
     def render_many(self, qs: Sequence[np.ndarray], camera: Camera) -> list[VirtualImage]:
