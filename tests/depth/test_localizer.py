@@ -332,6 +332,8 @@ def test_bad_input_gives_clear_errors_or_no_contact(scene: Scene) -> None:
         ContactLocalizer(w.robot).filter(DepthFrame(0.0, np.zeros(k.shape, np.float32), scene.cam))
     with pytest.raises(InputError, match="rho"):
         ContactLocalizer(w.robot, rho=0.0)
+    with pytest.raises(InputError, match="takes DepthFrames"):
+        loc.localize(q, [np.zeros(k.shape, np.float32)])  # type: ignore[list-item]
     # never a wrong link: no obstacle, no point
     w.data.mocap_pos[0] = [5, 5, 5]
     mujoco.mj_forward(w.model, w.data)

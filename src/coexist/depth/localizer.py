@@ -262,6 +262,9 @@ class ContactLocalizer:
         frames = [frames] if isinstance(frames, DepthFrame) else list(frames)
         if not frames:
             raise InputError("localize() needs at least one DepthFrame")
+        for f in frames:
+            if not isinstance(f, DepthFrame):
+                raise InputError(f"localize() takes DepthFrames, got {type(f).__name__}")
         names = [f.camera.name for f in frames]
         if len(set(names)) != len(names):
             raise InputError(f"one frame per camera, got cameras {names}")
