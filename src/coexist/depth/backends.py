@@ -22,6 +22,11 @@ open_radius) -> (df, labels)``
 Optionally ``render_many`` (``tfs`` stacked (N, L, 3, 4), arrays (N, H, W)): several images
 at once, e.g. the robot at a frame's and at the current configuration, each image the one
 ``render`` gives.
+
+The numba kernels also take keyword extras that only save work (results unchanged, tested
+against the reference): ``found`` (a list that gets a bounding box of what was drawn or found),
+``near`` (render: draw only what can be near an obstacle box), ``box`` / ``robot_box``
+(distances: where obstacles and robot pixels are). The callers pass them to numba only.
 """
 
 from __future__ import annotations
