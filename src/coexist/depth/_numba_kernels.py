@@ -45,10 +45,11 @@ def team_size() -> int:
 
 
 @contextmanager
-def _team() -> Iterator[None]:
-    # numba's thread count is per calling thread: lower it for this call only
+def _team(size: int | None = None) -> Iterator[None]:
+    """Run the numba calls inside on at most ``size`` threads (None: :func:`team_size`).
+    numba's thread count is per calling thread: it is lowered for this block only."""
     old = nb.get_num_threads()
-    n = min(old, team_size())
+    n = max(1, min(old, team_size() if size is None else size))
     if n != old:
         nb.set_num_threads(n)
     try:
@@ -335,9 +336,7 @@ def render_many(
     depth = np.empty((n, height, width), np.float32)
     ids = np.empty((n, height, width), np.int16)
     extent = np.empty((n, 4), np.int64)
-    old = nb.get_num_threads()
-    nb.set_num_threads(max(1, min(n, old)))
-    try:
+    with _team(n):  # one thread per image
         _render_many(
             verts,
             vtf,
@@ -356,8 +355,6 @@ def render_many(
             ids,
             extent,
         )
-    finally:
-        nb.set_num_threads(old)
     if found is not None:
         found.extend((int(e[0]), int(e[1]), int(e[2]), int(e[3])) for e in extent)
     return depth, ids

@@ -323,14 +323,10 @@ class ContactLocalizer:
         if n is None or self.backend.name != "numba":
             yield
             return
-        import numba
+        from coexist.depth._numba_kernels import _team
 
-        old = numba.get_num_threads()
-        numba.set_num_threads(min(n, old))
-        try:
+        with _team(n):
             yield
-        finally:
-            numba.set_num_threads(old)
 
     def _any_valid(self, filtered: FilteredFrame) -> bool:
         """Whether ``filtered`` has valid depth anywhere (cached per frame)."""

@@ -173,6 +173,15 @@ class _MeshSet:
         return len(self.faces)
 
 
+def _raster_args(camera: Camera, znear: float, cull: bool) -> tuple:
+    """The backends' render arguments after the meshes: ``fx, fy, cx, cy, height, width,
+    znear, cull``."""
+    if not isinstance(camera, Camera):
+        raise InputError(f"camera must be a coexist Camera, got {type(camera).__name__}")
+    k = camera.intrinsics
+    return (k.fx, k.fy, k.cx, k.cy, k.height, k.width, znear, cull)
+
+
 def render_meshes(
     meshes: Sequence[TriMesh],
     poses: Sequence[np.ndarray] | np.ndarray,
@@ -195,22 +204,7 @@ def render_meshes(
     ms = _MeshSet(list(enumerate(meshes)))
     Tcw = camera.world_to_camera
     tfs = np.ascontiguousarray(np.stack([(Tcw @ np.asarray(T, float))[:3] for T in poses]))
-    k = camera.intrinsics
-    return be.render(
-        ms.verts,
-        ms.vtf,
-        tfs,
-        ms.faces,
-        ms.fid,
-        k.fx,
-        k.fy,
-        k.cx,
-        k.cy,
-        k.height,
-        k.width,
-        znear,
-        cull,
-    )
+    return be.render(ms.verts, ms.vtf, tfs, ms.faces, ms.fid, *_raster_args(camera, znear, cull))
 
 
 class VirtualRenderer:
@@ -308,11 +302,8 @@ class VirtualRenderer:
         all the depth-space distances to those obstacles need."""
         t0 = time.perf_counter()
         q = self.robot.check_q(q)
-        if not isinstance(camera, Camera):
-            raise InputError(f"camera must be a coexist Camera, got {type(camera).__name__}")
+        args = _raster_args(camera, self.znear, self.cull)
         _, tfs = self._transforms(q, camera)
-        k = camera.intrinsics
-        args = (k.fx, k.fy, k.cx, k.cy, k.height, k.width, self.znear, self.cull)
         p = self._padded
         found: list[tuple[int, int, int, int]] = []
         extra: dict = {}
@@ -342,32 +333,15 @@ class VirtualRenderer:
         backend renders several images at once (numba: one thread per image). Each image's
         ``seconds`` is its share of the time spent."""
         t0 = time.perf_counter()
-        if not isinstance(camera, Camera):
-            raise InputError(f"camera must be a coexist Camera, got {type(camera).__name__}")
+        args = _raster_args(camera, self.znear, self.cull)
         many = self.backend.render_many
         if many is None or len(qs) < 2:
             return [self.render(q, camera, surface=False) for q in qs]
         checked = [self.robot.check_q(q) for q in qs]
         tfs = np.stack([self._transforms(q, camera)[1] for q in checked])
-        k = camera.intrinsics
         p = self._padded
         found: list[tuple[int, int, int, int]] = []
-        depth, ids = many(
-            p.verts,
-            p.vtf,
-            tfs,
-            p.faces,
-            p.fid,
-            k.fx,
-            k.fy,
-            k.cx,
-            k.cy,
-            k.height,
-            k.width,
-            self.znear,
-            self.cull,
-            found=found,
-        )
+        depth, ids = many(p.verts, p.vtf, tfs, p.faces, p.fid, *args, found=found)
         share = (time.perf_counter() - t0) / len(checked)
         return [
             VirtualImage(
