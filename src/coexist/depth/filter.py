@@ -239,10 +239,11 @@ class RobotFilter:
             self.open_radius,
             **extra,
         )
-        out = FilteredFrame(frame.t, df, labels, cam, virtual.q, md, seconds=0.0)
+        out = FilteredFrame(
+            frame.t, df, labels, cam, virtual.q, md, seconds=time.perf_counter() - t0
+        )
         if found:  # the backend knows the obstacles' bounding box: no scan for it later
             object.__setattr__(out, "_obstacle_box", found[0])
-        object.__setattr__(out, "seconds", time.perf_counter() - t0)
         return out
 
 

@@ -96,25 +96,20 @@ def compute_metrics(
     has_point = ~np.isnan(log["point_est"][:, 0])
     in_contact = f_true > contact_threshold_n
     sel = has_point & in_contact
-    if "point_error" in log:
-        loc_err = log["point_error"][sel]
-        link_ok = log["link_touched"][sel].astype(bool)
-    else:  # a log of an older run: against the force-weighted mean contact
-        loc_err = np.linalg.norm(log["point_est"][sel] - log["point_true"][sel], axis=1)
-        link_ok = log["link_est"][sel] == log["link_true"][sel]
+    loc_err = log["point_error"][sel]
+    link_ok = log["link_touched"][sel].astype(bool)
     fsel = det & has_point & (f_true > 2.0)
     ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
     frel = ferr / f_true[fsel]
     obs_rel = []
-    if "force_obs_basis" in log:
-        for k in np.flatnonzero(fsel):
-            B = log["force_obs_basis"][k]  # (3, 3), columns beyond the rank are zero
-            F = log["force_true"][k]
-            Fo = B @ (B.T @ F)
-            n = float(np.linalg.norm(Fo))
-            if n > 1.0:  # the estimate's observable part against the truth's
-                Fe = B @ (B.T @ log["force_est"][k])
-                obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
+    for k in np.flatnonzero(fsel):
+        B = log["force_obs_basis"][k]  # (3, 3), columns beyond the rank are zero
+        F = log["force_true"][k]
+        Fo = B @ (B.T @ F)
+        n = float(np.linalg.norm(Fo))
+        if n > 1.0:  # the estimate's observable part against the truth's
+            Fe = B @ (B.T @ log["force_est"][k])
+            obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
     # idle ticks away from the start and from a return to idle (the resume blend)
