@@ -67,6 +67,9 @@ class PushTrial:
     rank: int
     sigma_min: float  # smallest singular value of J_c^T [m]
     valid: bool  # the probe touched only the intended link, the whole window
+    q: np.ndarray | None = None  # (n,) configuration at the end [rad]
+    r: np.ndarray | None = None  # (n,) residual at the end [Nm]
+    position: np.ndarray | None = None  # (3,) true contact position at the end [m]
 
     @property
     def error_n(self) -> float:
@@ -124,6 +127,7 @@ def push_trial(
     n_win = int(round(window_s / dt))
     est, true, ok = [], [], True
     rank, smin = 3, 0.0
+    q_end = r_end = p_end = None
     for k in range(steps):
         world.step_control_period()
         s = sampler(world.joint_state())
@@ -140,10 +144,13 @@ def push_trial(
             rank, smin = fe.rank, float(fe.singular_values[-1])
             est.append(fe.force)
             true.append(F)
+            q_end, r_end, p_end = s.q.copy(), r.copy(), p
     world.close()
     if not est:
         return PushTrial(point.link, np.zeros(3), np.zeros(3), 0, 0.0, False)
-    return PushTrial(point.link, np.mean(true, 0), np.mean(est, 0), rank, smin, ok)
+    return PushTrial(
+        point.link, np.mean(true, 0), np.mean(est, 0), rank, smin, ok, q_end, r_end, p_end
+    )
 
 
 def run_push_trials(

@@ -8,16 +8,19 @@ from coexist.observer.collision_detector import (
     detect_events,
 )
 from coexist.observer.contact_isolation import Isolation, isolate_contact
+from coexist.observer.contact_refiner import ContactRefiner, Refinement
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 from coexist.observer.momentum_observer import MomentumObserver
 
 __all__ = [
     "CollisionDetector",
+    "ContactRefiner",
     "Detection",
     "Event",
     "ForceEstimate",
     "Isolation",
     "MomentumObserver",
+    "Refinement",
     "Thresholds",
     "calibrate",
     "detect_events",

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from coexist.bench import Figure, register, time_call
+from coexist.robot.model import RobotModel
 
 
 @register("observer")
@@ -45,4 +46,33 @@ def bench_observer() -> list[Figure]:
             note="residual + detection + contact Jacobian + force estimate, 7 joints",
         ),
         Figure("observer.residual_only_us", "us", time_call(observer_only)),
+        _refine_figure(robot, rng),
     ]
+
+
+def _refine_figure(robot: RobotModel, rng: np.random.Generator) -> Figure:
+    """``observer.refine_ms``: one ContactRefiner search (a press on link 6, the camera's
+    point 6 cm off), the coarse and the fine pass."""
+    from coexist.experiments.observer_validation import sample_surface_point
+    from coexist.observer import ContactRefiner
+
+    refiner = ContactRefiner(robot)
+    cases = []
+    for _ in range(16):
+        q = robot.random_configuration(rng, margin=0.3)
+        sp = sample_surface_point(robot, q, "link6", rng)
+        r = robot.contact_jacobian(q, "link6", sp.position).T @ (-20.0 * sp.normal)
+        d = rng.normal(size=3)
+        cases.append((q, r, sp.position + 0.06 * d / np.linalg.norm(d)))
+    it = iter(range(10**12))
+
+    def refine() -> None:
+        q, r, prior = cases[next(it) % len(cases)]
+        refiner.refine(q, r, prior, "link6")
+
+    return Figure(
+        "observer.refine_ms",
+        "ms",
+        time_call(refine, unit="ms", repeat=100),
+        note="ContactRefiner.refine, LWR4+ links 3-7 within 0.2 m, 2 cm then 5 mm samples",
+    )

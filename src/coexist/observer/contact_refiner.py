@@ -1,0 +1,292 @@
+"""ContactRefiner: the contact point that both the depth image and the residual agree on.
+
+Beyond the paper. A single camera cannot see a contact behind the arm or inside a hand's
+grip (SPEC section 3, Remark 3): the depth-space point is then the visible robot point nearest
+to the visible part of the obstacle, centimetres from the touch, and sometimes on the
+neighbouring link. The residual carries independent evidence of where the force acts: a force
+``F`` at ``x_c`` on link ``i`` gives ``r = J_c(x_c)^T F`` (SPEC eq. 5, eq. 10), zero beyond joint
+``i``, with the torques of joints ``1..i`` set by the line of action through ``x_c``.
+
+The refiner takes the depth-space point as a prior and searches the real surfaces of the
+candidate links near it for the point that best explains ``r`` (a maximum a posteriori point
+under Gaussian residual noise and a Gaussian prior)::
+
+    cost(x) = |r - J_c(x)^T F*(x)|^2 / sigma_r^2 + |x - x_depth|^2 / sigma_d^2,
+
+``F*(x)`` the least-squares force at ``x`` (lever arms under ``lever_tol_m`` regularised away,
+as :func:`~coexist.observer.force_estimator.estimate_force` drops them), kept only where it
+pushes into the surface (contacts push; the cosine between ``F*`` and the inward normal at
+least ``min_push_cos``), plus ``other_link_cost`` for a point on another link than the
+camera's: a force through a joint's axis does not move that joint, so the links on both sides
+of it explain the residual alike and the image decides. Where the residual says nothing (a
+light touch, or a link whose ``J_c^T`` loses rank along the surface, e.g. the LWR4+'s link 3
+along its axis) the prior decides; where the image is wrong by a link diameter, the residual
+does.
+
+The surfaces are sampled once (area-uniform, fixed seed, ``spacing`` apart); a coarse pass over
+those samples is followed by a fine pass (``spacing / 4``) around the coarse best.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from coexist.errors import InputError, UnknownNameError
+from coexist.observer.force_estimator import ForceEstimate, estimate_force
+from coexist.robot.mesh import TriMesh, face_normals
+from coexist.robot.model import RobotModel
+
+
+class Refinement(NamedTuple):
+    """Result of :meth:`ContactRefiner.refine`.
+
+    Attributes:
+        link: link the refined point is on.
+        position: (3,) world position on the link's real surface [m].
+        normal: (3,) outward unit surface normal there (world).
+        estimate: the force at ``position`` (SPEC eq. 5, truncated SVD).
+        unexplained_nm: norm of the residual the point's ``J_c^T`` leaves unexplained [Nm].
+        prior_offset_m: distance from the prior (depth-space) point [m].
+        cost: the minimised cost [-].
+        seconds: wall time of the search [s].
+    """
+
+    link: str
+    position: np.ndarray  # (3,) [m]
+    normal: np.ndarray  # (3,)
+    estimate: ForceEstimate
+    unexplained_nm: float
+    prior_offset_m: float
+    cost: float
+    seconds: float
+
+
+class _Surface(NamedTuple):
+    points: np.ndarray  # (k, 3) link frame [m]
+    normals: np.ndarray  # (k, 3) link frame
+
+
+def _sample(mesh: TriMesh, spacing: float, rng: np.random.Generator) -> _Surface:
+    """Area-uniform samples about ``spacing`` apart, with their face normals."""
+    tri = mesh.triangles
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    total = float(area.sum())
+    n = max(int(math.ceil(total / spacing**2)), 1)
+    idx = rng.choice(len(area), size=n, p=area / total)
+    u, v = rng.random(n), rng.random(n)
+    flip = u + v > 1.0
+    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
+    t = tri[idx]
+    p = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return _Surface(p, face_normals(mesh)[idx])
+
+
+def _costs(
+    jv: np.ndarray,
+    jw: np.ndarray,
+    origin: np.ndarray,
+    points: np.ndarray,
+    r: np.ndarray,
+    eps: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Unexplained residual squared [Nm^2] and least-squares force [N] at each world point.
+
+    ``J_c = J_v - S(x - o) J_w`` (eq. 10) for the points ``x`` (k, 3); the force solves
+    ``(J_c J_c^T + eps I) F = J_c r``.
+    """
+    d = points - origin  # (k, 3)
+    # S(d) @ J_w row by row: (d x) applied to each column of J_w
+    jc = np.empty((len(d), 3, jv.shape[1]))
+    jc[:, 0] = jv[0] - (d[:, 1, None] * jw[2] - d[:, 2, None] * jw[1])
+    jc[:, 1] = jv[1] - (d[:, 2, None] * jw[0] - d[:, 0, None] * jw[2])
+    jc[:, 2] = jv[2] - (d[:, 0, None] * jw[1] - d[:, 1, None] * jw[0])
+    a = np.einsum("kin,kjn->kij", jc, jc)
+    a[:, [0, 1, 2], [0, 1, 2]] += eps
+    b = jc @ r
+    f = np.linalg.solve(a, b[..., None])[..., 0]
+    e = r - np.einsum("kin,ki->kn", jc, f)
+    return np.einsum("kn,kn->k", e, e), f
+
+
+class ContactRefiner:
+    """Refines a depth-space contact point with the residual (see the module docstring).
+
+    Args:
+        robot: the robot model (its base pose in the world of the prior points).
+        links: links the contact may be on (default: the description's ``contact_links``,
+            else every link with geometry).
+        spacing: distance between surface samples of the coarse pass [m].
+        residual_std_nm: residual noise ``sigma_r`` [Nm] (about the detection thresholds).
+        prior_std_m: spread of the depth-space point around the contact ``sigma_d`` [m]: the
+            one camera's error when the touch is hidden, a link's diameter.
+        radius: only surface points within this of the prior are searched [m].
+        min_push_cos: smallest cosine between the force and the inward normal [-]: contacts
+            push (some slack: the force of a rank-deficient ``J_c^T`` is only its observable
+            part).
+        lever_tol_m: lever arms under this count as zero [m] (regularisation ``lever_tol_m^2``
+            and the final estimate's SVD tolerance).
+        other_link_cost: added to the cost of points on another link than the prior's [-]:
+            where two links explain the residual alike (a force through a joint's axis moves
+            it not, so the links on both sides of it fit), the camera's link decides.
+        seed: seed of the surface sampling (the samples are fixed at construction).
+
+    Raises:
+        InputError: non-positive lengths or spreads.
+        UnknownNameError: a link that does not exist or has no geometry.
+    """
+
+    def __init__(
+        self,
+        robot: RobotModel,
+        links: Sequence[str] | None = None,
+        spacing: float = 0.02,
+        residual_std_nm: float = 0.2,
+        prior_std_m: float = 0.1,
+        radius: float = 0.2,
+        min_push_cos: float = -0.2,
+        lever_tol_m: float = 0.02,
+        other_link_cost: float = 4.0,
+        seed: int = 0,
+    ) -> None:
+        for name, value in (
+            ("spacing", spacing),
+            ("residual_std_nm", residual_std_nm),
+            ("prior_std_m", prior_std_m),
+            ("radius", radius),
+            ("lever_tol_m", lever_tol_m),
+        ):
+            if not (math.isfinite(value) and value > 0):
+                raise InputError(f"{name} must be a positive finite number, got {value}")
+        if not (math.isfinite(other_link_cost) and other_link_cost >= 0):
+            raise InputError(f"other_link_cost must be >= 0, got {other_link_cost}")
+        if not -1.0 <= min_push_cos <= 1.0:
+            raise InputError(f"min_push_cos must be in [-1, 1], got {min_push_cos}")
+        self.robot = robot
+        desc = robot.description
+        meshes: dict[str, list[TriMesh]] = {}
+        for g in desc.geometry:
+            meshes.setdefault(g.link, []).append(g.mesh.transformed(g.placement))
+        if links is None:
+            cl = desc.contact_links
+            links = tuple(n for n in (cl if cl is not None else meshes) if n in meshes)
+        for name in links:
+            if name not in meshes:
+                raise UnknownNameError("link with geometry", name, tuple(meshes))
+        self.links = tuple(links)
+        self.spacing = float(spacing)
+        self.residual_std_nm = float(residual_std_nm)
+        self.prior_std_m = float(prior_std_m)
+        self.radius = float(radius)
+        self.min_push_cos = float(min_push_cos)
+        self.lever_tol_m = float(lever_tol_m)
+        self.other_link_cost = float(other_link_cost)
+        self._prior_link: str | None = None
+        rng = np.random.default_rng(seed)
+        self._coarse: dict[str, _Surface] = {}
+        self._fine: dict[str, _Surface] = {}
+        for name in self.links:
+            for store, step in ((self._coarse, self.spacing), (self._fine, self.spacing / 4)):
+                parts = [_sample(m, step, rng) for m in meshes[name]]
+                store[name] = _Surface(
+                    np.concatenate([p.points for p in parts]),
+                    np.concatenate([p.normals for p in parts]),
+                )
+
+    def refine(
+        self, q: np.ndarray, r: np.ndarray, prior: np.ndarray, link: str | None = None
+    ) -> Refinement | None:
+        """The surface point near ``prior`` that best explains the residual.
+
+        Args:
+            q: (n,) configuration [rad].
+            r: (n,) residual [Nm].
+            prior: (3,) the depth-space contact point, world [m].
+            link: the link the camera put it on (None: no preference).
+
+        Returns:
+            The refinement, or None when no candidate link's surface lies within ``radius`` of
+            ``prior`` (keep the prior then).
+
+        Raises:
+            InputError: wrong shapes or non-finite values.
+        """
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        r = np.asarray(r, dtype=float)
+        prior = np.asarray(prior, dtype=float)
+        if r.shape != (self.robot.n,) or not np.all(np.isfinite(r)):
+            raise InputError(f"residual must be {self.robot.n} finite values [Nm], got {r}")
+        if prior.shape != (3,) or not np.all(np.isfinite(prior)):
+            raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
+        if link is not None and link not in self._coarse:
+            raise UnknownNameError("candidate link", link, self.links)
+        self._prior_link = link
+        best = self._search(q, r, prior, self._coarse, None)
+        if best is None:
+            return None
+        # the fine samples around the coarse best, on its link
+        link, x = best[1], best[2]
+        fine = self._search(q, r, prior, self._fine, (link, x, 1.5 * self.spacing))
+        if fine is not None and fine[0] <= best[0]:
+            best = fine
+        cost, link, x, normal = best
+        J = self.robot.contact_jacobian(q, link, x)
+        est = estimate_force(J, r, atol=self.lever_tol_m)
+        return Refinement(
+            link,
+            x,
+            normal,
+            est,
+            est.residual_nm,
+            float(np.linalg.norm(x - prior)),
+            float(cost),
+            time.perf_counter() - t0,
+        )
+
+    def _search(
+        self,
+        q: np.ndarray,
+        r: np.ndarray,
+        prior: np.ndarray,
+        surfaces: dict[str, _Surface],
+        around: tuple[str, np.ndarray, float] | None,
+    ) -> tuple[float, str, np.ndarray, np.ndarray] | None:
+        """(cost, link, point, normal) of the cheapest admissible sample, None if none."""
+        best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+        eps = self.lever_tol_m**2
+        links = self.links if around is None else (around[0],)
+        for link in links:
+            T = self.robot.link_pose(q, link)
+            R, o = T[:3, :3], T[:3, 3]
+            s = surfaces[link]
+            pw = s.points @ R.T + o
+            centre, reach = (prior, self.radius) if around is None else (around[1], around[2])
+            near = np.einsum("ki,ki->k", pw - centre, pw - centre) < reach**2
+            if not near.any():
+                continue
+            pw = pw[near]
+            nw = s.normals[near] @ R.T
+            J6 = self.robot.link_jacobian(q, link)
+            un2, f = _costs(J6[:3], J6[3:], o, pw, r, eps)
+            fn = np.linalg.norm(f, axis=1)
+            push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
+            ok = (push >= self.min_push_cos) | (fn < 1e-9)
+            if not ok.any():
+                continue
+            dp = pw - prior
+            cost = un2 / self.residual_std_nm**2 + np.einsum("ki,ki->k", dp, dp) / (
+                self.prior_std_m**2
+            )
+            if self._prior_link is not None and link != self._prior_link:
+                cost = cost + self.other_link_cost
+            cost = np.where(ok, cost, np.inf)
+            k = int(np.argmin(cost))
+            if best is None or cost[k] < best[0]:
+                best = (float(cost[k]), link, pw[k].copy(), nw[k].copy())
+        return best

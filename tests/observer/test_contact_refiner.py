@@ -1,0 +1,128 @@
+"""ContactRefiner: the depth-space point refined with the residual, against MuJoCo's contacts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coexist.errors import InputError, UnknownNameError
+from coexist.experiments.observer_validation import run_push_trials, sample_surface_point
+from coexist.observer import ContactRefiner
+from coexist.robot import RobotModel, load_description
+from coexist.robot.mesh import point_mesh_distance
+
+Q = np.array([0.3, 0.6, -0.4, -1.3, 0.5, 0.9, 0.2])
+
+
+@pytest.fixture(scope="module")
+def lwr():
+    return load_description("lwr4p")
+
+
+@pytest.fixture(scope="module")
+def refiner(lwr):
+    return ContactRefiner(RobotModel(lwr))
+
+
+def _link_distance(lwr, model, q, link, x):
+    """Distance [m] of world point x from link's real surface at q."""
+    T = model.link_pose(q, link)
+    local = T[:3, :3].T @ (x - T[:3, 3])
+    return min(
+        float(point_mesh_distance(local[None], g.mesh.transformed(g.placement))[0])
+        for g in lwr.geometry
+        if g.link == link
+    )
+
+
+def test_exact_residual_moves_a_wrong_prior_onto_the_touch(lwr, refiner):
+    model = refiner.robot
+    rng = np.random.default_rng(4)
+    for link in ("link6", "link7", "link5"):
+        sp = sample_surface_point(model, Q, link, rng)
+        F = -15.0 * sp.normal + 3.0 * np.cross(sp.normal, [0.0, 0.0, 1.0])  # pushes in
+        r = model.contact_jacobian(Q, link, sp.position).T @ F
+        prior = sp.position + 0.05 * np.array([0.6, -0.8, 0.0])  # the camera 5 cm off
+        ref = refiner.refine(Q, r, prior)
+        assert ref is not None and ref.link == link
+        # on the real surface, and where the force acts; the line of action through the touch
+        # leaves the position along it to the prior, within a centimetre on these links
+        assert _link_distance(lwr, model, Q, link, ref.position) < 2e-3
+        assert np.linalg.norm(ref.position - sp.position) < 0.012, link
+        assert np.linalg.norm(ref.estimate.force - F) < 0.05 * np.linalg.norm(F)
+        assert ref.unexplained_nm < 0.02 * np.linalg.norm(r)
+
+
+def test_the_cameras_link_breaks_ties(refiner):
+    # a force through joint 6's axis moves it not: links 5 and 6 explain it alike; without a
+    # residual at all every link does, and the camera's link decides within its cost
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link6", np.random.default_rng(2))
+    for link in ("link5", "link6"):
+        ref = refiner.refine(Q, np.zeros(model.n), sp.position, link=link)
+        assert ref is not None and ref.link == link
+
+
+def test_no_residual_keeps_the_prior_on_the_surface(lwr, refiner):
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link4", np.random.default_rng(1))
+    prior = sp.position + 0.02 * sp.normal  # a depth point 2 cm out, on the padding
+    ref = refiner.refine(Q, np.zeros(model.n), prior)  # no camera link: no preference
+    assert ref is not None
+    # the robot's surface point nearest the prior, to the fine samples' spacing
+    nearest = min(_link_distance(lwr, model, Q, k, prior) for k in refiner.links)
+    assert nearest <= 0.02 + 1e-6
+    assert ref.prior_offset_m <= nearest + 0.006
+    assert _link_distance(lwr, model, Q, ref.link, ref.position) < 2e-3
+    assert ref.prior_offset_m == pytest.approx(np.linalg.norm(ref.position - prior))
+
+
+def test_hidden_touches_in_mujoco(lwr, refiner):
+    # real presses in the MuJoCo world, observer on noisy sensors; the camera's point is taken
+    # 6 cm off the touch in a random direction (what a hidden contact gives)
+    trials = run_push_trials(lwr, 14, ["link5", "link6", "link7"], force_range=(8.0, 40.0), seed=21)
+    rng = np.random.default_rng(0)
+    errors, links_ok = [], []
+    for t in trials:
+        assert t.q is not None and t.r is not None and t.position is not None
+        d = rng.normal(size=3)
+        if np.linalg.norm(t.force_true) < 3.0:
+            continue  # a probe that barely touched: its residual is sensor noise
+        prior = t.position + 0.06 * d / np.linalg.norm(d)
+        ref = refiner.refine(t.q, t.r, prior)
+        assert ref is not None
+        errors.append(float(np.linalg.norm(ref.position - t.position)))
+        links_ok.append(ref.link == t.link)
+    errors_a = np.array(errors)
+    assert len(errors_a) >= 10
+    assert np.median(errors_a) <= 0.02, errors_a
+    # links 6-7 pin the line of action down; link 5 (five joints) leaves one direction to the
+    # prior, and a touch near the elbow can end on link 4: at most one as far off as the prior
+    assert np.sum(errors_a >= 0.06) <= 1, errors_a
+    assert np.mean(links_ok) >= 0.75, links_ok
+
+
+def test_far_prior_gives_none(refiner):
+    assert refiner.refine(Q, np.zeros(7), np.array([5.0, 5.0, 5.0])) is None
+
+
+def test_bad_input(lwr, refiner):
+    model = refiner.robot
+    with pytest.raises(InputError, match="residual"):
+        refiner.refine(Q, np.zeros(6), np.zeros(3))
+    with pytest.raises(InputError, match="residual"):
+        refiner.refine(Q, np.full(7, np.nan), np.zeros(3))
+    with pytest.raises(InputError, match="prior"):
+        refiner.refine(Q, np.zeros(7), np.array([0.0, np.nan, 0.0]))
+    with pytest.raises(InputError):
+        refiner.refine(np.full(7, np.inf), np.zeros(7), np.zeros(3))
+    with pytest.raises(UnknownNameError, match="link3"):
+        ContactRefiner(model, links=["link9"])
+    with pytest.raises(InputError, match="spacing"):
+        ContactRefiner(model, spacing=0.0)
+    with pytest.raises(InputError, match="min_push_cos"):
+        ContactRefiner(model, min_push_cos=2.0)
+    with pytest.raises(InputError, match="other_link_cost"):
+        ContactRefiner(model, other_link_cost=-1.0)
+    with pytest.raises(UnknownNameError, match="link3"):
+        refiner.refine(Q, np.zeros(7), np.zeros(3), link="link1")
