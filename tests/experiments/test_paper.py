@@ -73,17 +73,25 @@ def test_detection_and_task_metrics(paper):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not met yet; measured here (2-core Xeon): localisation median 3.2 cm, link "
-    "accuracy 91 %, force error median 29 % (17 % of the observable part: contacts on link 3 "
-    "give a rank-2 J_c with a 10 cm lever arm). By phase: the hand on link 3 1.0 cm / 100 %; "
-    "the push on link 6 7.4 cm / 56 %; the box on link 5 3.3 cm / 64 %; the wedge 6.2 cm / "
-    "100 % (the box presses where the camera cannot see)",
+    reason="not met yet; measured here (2-core Xeon): localisation median 2.0 cm, link "
+    "accuracy 90 %, force error median 19 % (12 % of the observable part: contacts on link 3 "
+    "give a rank-2 J_c with a 10 cm lever arm); the camera's point alone 3.7 cm / 71 %. By "
+    "phase: the hand on link 3 0.8 cm / 100 %; the push on link 6 1.5 cm / 72 %; the push on "
+    "link 3 3.2 cm / 100 %; the box on link 5 4.2 cm / 82 % (ends on links 4 and 6 as the arm "
+    "yields); the wedge 1.8 cm / 100 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper
     assert m["localization.error_m_median"] <= 0.02
     assert m["localization.link_accuracy"] >= 0.95
     assert m["force.rel_error_median"] <= 0.10
+
+
+def test_refinement_beats_the_cameras_point(paper):
+    # the residual refinement against the depth-space point alone, on the same ticks
+    _, m, _ = paper
+    assert m["localization.error_m_median"] < 0.75 * m["localization.depth_only_error_m_median"]
+    assert m["localization.link_accuracy"] > m["localization.depth_only_link_accuracy"] + 0.1
 
 
 def test_figures_written(paper):

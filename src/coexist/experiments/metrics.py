@@ -8,10 +8,15 @@ Keys (stable; units in the names):
   0.1 s or during the detection.
 - ``detection.missed``: true contact events never detected while they last.
 - ``localization.error_m_median``, ``localization.error_m_p95``: distance from the estimated
-  contact point to the nearest of the true contacts [m] over ticks with a true contact and an
-  estimated point (one true contact: its position; a hand or a box on two links at once is
-  one contact, Remark 2, and either touch point is right).
+  contact point to the nearest of the true contacts [m] over ticks with a true contact that is
+  detected and an estimated point (SPEC section 3: the contact point is taken when the residual
+  detects a contact; a contact never detected counts in ``detection.missed``). One true
+  contact: its position; a hand or a box on two links at once is one contact, Remark 2, and
+  either touch point is right.
 - ``localization.link_accuracy``: fraction of those ticks whose estimated link is touched.
+- ``localization.depth_only_error_m_median``, ``localization.depth_only_link_accuracy``: the
+  same for the depth-space point alone (the paper's), before the residual refines it
+  (``[localization] residual_refine``; equal to the above when it is off).
 - ``force.error_n_median``, ``force.rel_error_median``: ``|F_est - F_true|`` [N] and relative,
   over ticks where the contact is detected, a point is estimated and ``|F_true| > 2 N``.
 - ``force.rel_error_observable_median``: the same between the parts of the estimated and the
@@ -95,9 +100,11 @@ def compute_metrics(
             false_alarms += 1
     has_point = ~np.isnan(log["point_est"][:, 0])
     in_contact = f_true > contact_threshold_n
-    sel = has_point & in_contact
+    sel = det & has_point & in_contact
     loc_err = log["point_error"][sel]
     link_ok = log["link_touched"][sel].astype(bool)
+    depth_err = log["point_error_depth"][sel]
+    depth_ok = log["link_touched_depth"][sel].astype(bool)
     fsel = det & has_point & (f_true > 2.0)
     ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
     frel = ferr / f_true[fsel]
@@ -138,6 +145,8 @@ def compute_metrics(
         "localization.error_m_p95": float(np.percentile(loc_err, 95)) if loc_err.size else None,
         "localization.link_accuracy": float(link_ok.mean()) if link_ok.size else None,
         "localization.samples": int(sel.sum()),
+        "localization.depth_only_error_m_median": med(depth_err),
+        "localization.depth_only_link_accuracy": float(depth_ok.mean()) if depth_ok.size else None,
         "force.error_n_median": med(ferr),
         "force.rel_error_median": med(frel),
         "force.rel_error_observable_median": med(obs_rel),

@@ -5,6 +5,14 @@ at the camera rate (Kinect V2: 30 Hz), each filtered at the joint configuration 
 timestamp (joint history); contact point estimation at ``localization.rate_hz`` (>= 170 Hz),
 re-rendering the virtual robot at the current ``q`` against the last filtered frame.
 
+Contact point (each control period while the residual detects a contact): the localizer's
+candidates, carried by their links to the current ``q``; the one whose ``J_c^T`` explains the
+residual (:func:`~coexist.observer.isolate_contact`); then, beyond the paper and unless
+``[localization] residual_refine = false``, the surface point near it that best explains the
+residual (:class:`~coexist.observer.ContactRefiner`). A refined point that leaves at most 5 % of
+``|r|`` unexplained is a fresh point for the controller even while the camera sees nothing near
+the arm (the controller's safe stop is for a contact without a trustworthy ``J_c``).
+
 Everything runs in one process and in simulated time, so results do not depend on the host's
 speed; wall-clock timings of each stage are measured and reported alongside.
 """
@@ -28,7 +36,12 @@ from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError
 from coexist.experiments.vision import VisionPipeline
-from coexist.observer import CollisionDetector, MomentumObserver, isolate_contact
+from coexist.observer import (
+    CollisionDetector,
+    ContactRefiner,
+    MomentumObserver,
+    isolate_contact,
+)
 from coexist.robot import RobotModel, load_description
 from coexist.robot.description import RobotDescription
 from coexist.robot.mismatch import scale_link_masses
@@ -41,6 +54,20 @@ from coexist.sim.world import World, WorldConfig
 STATE_CODES = {s: i for i, s in enumerate(ControlState)}
 #: singular values of J_c^T below this [m] count as unobservable directions of the force
 FORCE_LEVER_TOL_M = 0.02
+#: a refined point that leaves at most this fraction of |r| unexplained is a fresh point [-]
+REFINE_FRESH_REL = 0.05
+
+
+def _to_link(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:
+    """World point ``x`` [m] in ``link``'s frame at ``q``."""
+    T = model.link_pose(q, link)
+    return T[:3, :3].T @ (np.asarray(x, dtype=float) - T[:3, 3])
+
+
+def _to_world(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:
+    """Link-frame point ``x`` [m] in the world at ``q``."""
+    T = model.link_pose(q, link)
+    return T[:3, :3] @ x + T[:3, 3]
 
 
 def make_trajectory(sc: Scenario) -> Trajectory:
@@ -245,6 +272,17 @@ def run_scenario(
             backend=backend,
             history=history,
         )
+        refiner = (
+            ContactRefiner(
+                model,
+                links=sc.robot.contact_links,
+                prior_std_m=lc.refine_prior_std,
+                radius=lc.refine_radius,
+                lever_tol_m=FORCE_LEVER_TOL_M,
+            )
+            if lc.residual_refine
+            else None
+        )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         det = CollisionDetector(thresholds)
         ctrl = ContactController(model, traj, _controller_config(sc))
@@ -257,6 +295,7 @@ def run_scenario(
         snaps = _Snapshots(world, cams[0], snapshot_times)
         last_points: tuple[Any, ...] = ()
         last_point_t: float | None = None
+        last_local: list[np.ndarray] = []
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -277,27 +316,53 @@ def run_scenario(
                 contact_ms.append(loc.timings.total * 1e3)
                 if loc.points:
                     last_points, last_point_t = loc.points, s.t
+                    # material points of their links: they follow the arm until the next ones
+                    last_local = [_to_link(model, s.q, p.link, p.position) for p in loc.points]
             # the last candidates, with their time stamp: the controller decides when they are
             # too old (ControllerConfig.point_timeout, 100 ms)
-            point = last_points[0] if last_points else None
             force = np.zeros(3)
             basis = np.zeros((3, 3))
-            if d.detected and point is not None:
+            c_link = depth_link = last_points[0].link if last_points else None
+            c_pos = depth_pos = None
+            point_t = last_point_t
+            if last_points and not d.detected:
+                c_pos = depth_pos = _to_world(model, s.q, last_points[0].link, last_local[0])
+            elif last_points:
+                now = [
+                    _to_world(model, s.q, p.link, x)
+                    for p, x in zip(last_points, last_local, strict=True)
+                ]
                 # the candidate whose J_c^T explains the residual (depth-space ties: an
                 # obstacle in front of the arm is at distance 0 from every link it hides);
                 # lever arms under 2 cm make a force unobservable, not huge
-                Js = [model.contact_jacobian(s.q, p.link, p.position) for p in last_points]
+                Js = [
+                    model.contact_jacobian(s.q, p.link, x)
+                    for p, x in zip(last_points, now, strict=True)
+                ]
                 iso = isolate_contact(Js, r, atol=FORCE_LEVER_TOL_M)
-                point = last_points[iso.chosen]
+                c_link = depth_link = last_points[iso.chosen].link
+                c_pos = depth_pos = now[iso.chosen]
                 est = iso.estimate
+                if refiner is not None:
+                    # beyond the paper: the surface point near the camera's that best
+                    # explains the residual (a touch the one camera cannot see)
+                    ref = refiner.refine(s.q, r, depth_pos, depth_link)
+                    if ref is not None:
+                        c_link, c_pos, est = ref.link, ref.position, ref.estimate
+                        if loc is not None:
+                            contact_ms[-1] += ref.seconds * 1e3
+                        if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
+                            # the residual alone pins the point down: it is a fresh one,
+                            # even while the camera sees nothing near the arm
+                            point_t = s.t
                 force = est.force
                 basis[:, : est.rank] = est.observable
             cin = ContactInput(
                 force,
-                point.link if (d.detected and point is not None) else None,
-                point.position if (d.detected and point is not None) else None,
+                c_link if d.detected else None,
+                c_pos if d.detected else None,
                 d.detected,
-                last_point_t,
+                point_t,
             )
             t0 = time.perf_counter()
             out = ctrl.step(s.t, s.q, cin)
@@ -318,11 +383,14 @@ def run_scenario(
                 p_true, link_true = np.full(3, np.nan), ""
             # against the true contact nearest to the estimate (a hand on two links at once
             # is one contact, Remark 2: either link and either touch point is right)
-            if truth and point is not None:
-                point_error = min(float(np.linalg.norm(point.position - c.position)) for c in truth)
-                link_touched = point.link in {c.link for c in truth}
+            if truth and c_pos is not None:
+                touched = {c.link for c in truth}
+                point_error = min(float(np.linalg.norm(c_pos - c.position)) for c in truth)
+                depth_error = min(float(np.linalg.norm(depth_pos - c.position)) for c in truth)
+                link_touched, depth_touched = c_link in touched, depth_link in touched
             else:
-                point_error, link_touched = np.nan, False
+                point_error = depth_error = np.nan
+                link_touched = depth_touched = False
             log.add(
                 t=s.t,
                 q=s.q,
@@ -335,12 +403,16 @@ def run_scenario(
                 force_est=force,
                 force_true=f_true,
                 force_obs_basis=basis,
-                point_est=point.position if point is not None else np.full(3, np.nan),
-                link_est=point.link if point is not None else "",
+                point_est=c_pos if c_pos is not None else np.full(3, np.nan),
+                link_est=c_link if c_link is not None else "",
+                point_depth=depth_pos if depth_pos is not None else np.full(3, np.nan),
+                link_depth=depth_link if depth_link is not None else "",
                 point_true=p_true,
                 link_true=link_true,
                 point_error=point_error,
                 link_touched=link_touched,
+                point_error_depth=depth_error,
+                link_touched_depth=depth_touched,
                 state=STATE_CODES[out.state],
                 x=out.x,
                 x_d=out.x_d,
@@ -352,7 +424,7 @@ def run_scenario(
             if out.state != state_prev:
                 snaps.on_state(s.t, out.state)
                 state_prev = out.state
-            snaps.maybe(s.t, point, force, out.state)
+            snaps.maybe(s.t, c_link, c_pos, force, out.state)
             bar.update(s.t, out.state.value)
         wall = time.perf_counter() - t_wall
         bar.close()
@@ -391,7 +463,14 @@ class _Snapshots:
                 self.pending += [t + 0.3, t + 1.2]
             self.pending.sort()
 
-    def maybe(self, t: float, point: Any, force: np.ndarray, state: ControlState) -> None:
+    def maybe(
+        self,
+        t: float,
+        link: str | None,
+        position: np.ndarray | None,
+        force: np.ndarray,
+        state: ControlState,
+    ) -> None:
         due = self.times if self.times is not None else self.pending
         if not due or t + 1e-9 < due[0]:
             return
@@ -407,8 +486,8 @@ class _Snapshots:
                 "t": t,
                 "rgb": rgb,
                 "state": state.value,
-                "point": None if point is None else point.position.copy(),
-                "link": None if point is None else point.link,
+                "point": None if position is None else np.array(position, dtype=float),
+                "link": link,
                 "force": force.copy(),
             }
         )

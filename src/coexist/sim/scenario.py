@@ -180,6 +180,10 @@ class LocalizationConfig:
     padding: float = 0.03  # enlargement of the virtual robot [m]
     backend: str = "auto"
     background: bool = True  # model the empty scene so table/walls are not obstacles
+    # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
+    residual_refine: bool = True
+    refine_prior_std: float = 0.1  # spread of the depth point around the contact [m]
+    refine_radius: float = 0.2  # search radius around the depth point [m]
 
 
 @dataclass(frozen=True)
@@ -270,6 +274,9 @@ def _validate(sc: Scenario) -> None:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
+    for key in ("refine_prior_std", "refine_radius"):
+        if not getattr(sc.localization, key) > 0:
+            raise ConfigError(f"localization.{key}: must be > 0 [m]")
     from coexist.control.controller_config import ControllerConfig
 
     valid = {f.name for f in dataclasses.fields(ControllerConfig)}
