@@ -38,7 +38,7 @@ import numpy as np
 
 from coexist.errors import InputError, UnknownNameError
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
-from coexist.robot.mesh import TriMesh, face_normals
+from coexist.robot.mesh import TriMesh, face_normals, sample_surface_faces
 from coexist.robot.model import RobotModel
 
 
@@ -73,18 +73,9 @@ class _Surface(NamedTuple):
 
 def _sample(mesh: TriMesh, spacing: float, rng: np.random.Generator) -> _Surface:
     """Area-uniform samples about ``spacing`` apart, with their face normals."""
-    tri = mesh.triangles
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    total = float(area.sum())
-    n = max(int(math.ceil(total / spacing**2)), 1)
-    idx = rng.choice(len(area), size=n, p=area / total)
-    u, v = rng.random(n), rng.random(n)
-    flip = u + v > 1.0
-    u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
-    t = tri[idx]
-    p = t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
-    return _Surface(p, face_normals(mesh)[idx])
+    n = max(int(math.ceil(mesh.area / spacing**2)), 1)
+    points, faces = sample_surface_faces(mesh, n, rng)
+    return _Surface(points, face_normals(mesh)[faces])
 
 
 def _costs(

@@ -355,6 +355,14 @@ def offset_along_normals(mesh: TriMesh, distance: float) -> TriMesh:
 
 def sample_surface(mesh: TriMesh, n: int, rng: np.random.Generator | int | None = 0) -> np.ndarray:
     """Draw ``n`` points uniformly (by area) on the surface [m], shape (n, 3)."""
+    return sample_surface_faces(mesh, n, rng)[0]
+
+
+def sample_surface_faces(
+    mesh: TriMesh, n: int, rng: np.random.Generator | int | None = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` points uniformly (by area) on the surface [m], (n, 3), and the index of the face
+    each lies on, (n,) (e.g. for its normal, :func:`face_normals`)."""
     rng = np.random.default_rng(rng)
     area = np.linalg.norm(_face_cross(mesh), axis=1)
     idx = rng.choice(len(area), size=n, p=area / area.sum())
@@ -362,7 +370,7 @@ def sample_surface(mesh: TriMesh, n: int, rng: np.random.Generator | int | None 
     flip = u + v > 1.0
     u[flip], v[flip] = 1.0 - u[flip], 1.0 - v[flip]
     t = mesh.vertices[mesh.faces[idx]]
-    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0])
+    return t[:, 0] + u[:, None] * (t[:, 1] - t[:, 0]) + v[:, None] * (t[:, 2] - t[:, 0]), idx
 
 
 def _segment_dist2(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
