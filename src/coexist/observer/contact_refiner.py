@@ -177,7 +177,6 @@ class ContactRefiner:
         self.min_push_cos = float(min_push_cos)
         self.lever_tol_m = float(lever_tol_m)
         self.other_link_cost = float(other_link_cost)
-        self._prior_link: str | None = None
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
         self._fine: dict[str, _Surface] = {}
@@ -217,20 +216,18 @@ class ContactRefiner:
             raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
         if link is not None and link not in self._coarse:
             raise UnknownNameError("candidate link", link, self.links)
-        self._prior_link = link
-        best = self._search(q, r, prior, self._coarse, None)
+        best = self._search(q, r, prior, link, self._coarse, None)
         if best is None:
             return None
         # the fine samples around the coarse best, on its link
-        link, x = best[1], best[2]
-        fine = self._search(q, r, prior, self._fine, (link, x, 1.5 * self.spacing))
+        fine = self._search(q, r, prior, link, self._fine, (best[1], best[2], 1.5 * self.spacing))
         if fine is not None and fine[0] <= best[0]:
             best = fine
-        cost, link, x, normal = best
-        J = self.robot.contact_jacobian(q, link, x)
+        cost, on, x, normal = best
+        J = self.robot.contact_jacobian(q, on, x)
         est = estimate_force(J, r, atol=self.lever_tol_m)
         return Refinement(
-            link,
+            on,
             x,
             normal,
             est,
@@ -245,19 +242,23 @@ class ContactRefiner:
         q: np.ndarray,
         r: np.ndarray,
         prior: np.ndarray,
+        prior_link: str | None,
         surfaces: dict[str, _Surface],
         around: tuple[str, np.ndarray, float] | None,
     ) -> tuple[float, str, np.ndarray, np.ndarray] | None:
-        """(cost, link, point, normal) of the cheapest admissible sample, None if none."""
+        """(cost, link, point, normal) of the cheapest admissible sample, None if none:
+        within ``radius`` of the prior, or within ``around = (link, centre, reach)``."""
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
         eps = self.lever_tol_m**2
-        links = self.links if around is None else (around[0],)
+        if around is None:
+            links, centre, reach = self.links, prior, self.radius
+        else:
+            links, centre, reach = (around[0],), around[1], around[2]
         for link in links:
             T = self.robot.link_pose(q, link)
             R, o = T[:3, :3], T[:3, 3]
             s = surfaces[link]
             pw = s.points @ R.T + o
-            centre, reach = (prior, self.radius) if around is None else (around[1], around[2])
             near = np.einsum("ki,ki->k", pw - centre, pw - centre) < reach**2
             if not near.any():
                 continue
@@ -274,7 +275,7 @@ class ContactRefiner:
             cost = un2 / self.residual_std_nm**2 + np.einsum("ki,ki->k", dp, dp) / (
                 self.prior_std_m**2
             )
-            if self._prior_link is not None and link != self._prior_link:
+            if prior_link is not None and link != prior_link:
                 cost = cost + self.other_link_cost
             cost = np.where(ok, cost, np.inf)
             k = int(np.argmin(cost))
