@@ -53,14 +53,14 @@ def _scalar_reference(dv, ids, cand, df, md, fx, fy, cx, cy, rho):  # type: igno
                     if not o < md:
                         continue
                     dfc = max(o, d)
-                    vx = ((xx - cx) * dfc - px) / fx
-                    vy = ((yy - cy) * dfc - py) / fy
+                    vx = ((xx - cx) * dfc - px) * (1.0 / fx)
+                    vy = ((yy - cy) * dfc - py) * (1.0 / fy)
                     vz = dfc - d
-                    dd = math.sqrt(vx * vx + vy * vy + vz * vz)
+                    dd = vx * vx + vy * vy + vz * vz  # squared, rooted once (as the kernel)
                     if dd < best:
                         best, bi = dd, yy * w + xx
             if bi >= 0:
-                dist[y, x], arg[y, x] = best, bi
+                dist[y, x], arg[y, x] = math.sqrt(best), bi
     return dist, arg
 
 
@@ -71,7 +71,7 @@ def test_clipped_distances_equal_the_reference(seed: int) -> None:
     k = CAM.intrinsics
     cand = np.array([True, seed % 2 == 0])
     args = (dv, ids, cand, df, 4.5, k.fx, k.fy, k.cx, k.cy, 0.15)
-    # the kernel searching whole windows (the box: the whole image) is the reference's
+    # the kernel searching whole windows (the box: the whole image) is its scalar twin's
     # arithmetic up to rounding (1 float32 ulp), nearest pixels included
     d0, a0 = numba_kernels.distances(*args, box=(0, 47, 0, 63))
     ds, as_ = _scalar_reference(*args)
@@ -247,3 +247,28 @@ def test_update_drawing_only_near_the_obstacles_gives_the_same_distances() -> No
     drawn = np.isfinite(v.depth)
     np.testing.assert_array_equal(v.depth[drawn], whole.depth[drawn])
     np.testing.assert_array_equal(v.link_id[drawn], whole.link_id[drawn])
+
+
+def test_serial_and_parallel_builds_of_the_distances_agree() -> None:
+    """The distances kernel is built twice (a team of one runs the serial build): both give the
+    same distances and nearest pixels."""
+    rng = np.random.default_rng(3)
+    dv, ids, df = _scene(rng)
+    k = CAM.intrinsics
+    h, w = dv.shape
+    box = np.array(numba_kernels.obstacle_box(df, 4.5), np.int64)
+    S = np.empty((box[1] - box[0] + 2, box[3] - box[2] + 2), np.int32)
+    numba_kernels._integral(df, 4.5, box[0], box[2], S)
+    out = []
+    for build in (numba_kernels._distances.serial, numba_kernels._distances.parallel):
+        dist = np.full((h, w), np.inf, np.float32)
+        arg = np.full((h, w), -1, np.int32)
+        rx = np.empty((h, 2), np.int64)
+        rx[:, 0], rx[:, 1] = w, -1
+        rb = np.array([0, h - 1, 0, w - 1], np.int64)
+        cand = np.array([True, True])
+        build(dv, ids, cand, df, 4.5, k.fx, k.fy, k.cx, k.cy, 0.15, box, S, dist, arg, rx, rb)
+        out.append((dist, arg))
+    assert np.isfinite(out[0][0]).any()
+    np.testing.assert_array_equal(out[0][0], out[1][0])
+    np.testing.assert_array_equal(out[0][1], out[1][1])

@@ -4,15 +4,19 @@ Each call runs on a team of :func:`team_size` threads (half of numba's by defaul
 pipeline calls kernels from two threads at once).
 
 Every kernel computes what its twin in :mod:`coexist.depth._numpy_kernels` computes, with the
-same float64 expressions in the same order, so results match (tested). Writes never race: the
+same float64 expressions in the same order, so results match (tested); the one exception, the
+depth-space distance search, multiplies by reciprocals and compares squared distances (a
+rounding apart, tested within a float32 ulp). Writes never race: the
 rasteriser splits the image into horizontal bands (one thread owns a band and draws every face
 that reaches it, in face order), the other kernels parallelise over rows.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
+import types
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -61,6 +65,27 @@ def _team(size: int | None = None) -> Iterator[None]:
 
 def _jit(parallel: bool = False):  # type: ignore[no-untyped-def]
     return nb.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)
+
+
+class _Parallel:
+    """A ``prange`` kernel compiled twice: for a thread team, and serially (``prange`` as
+    ``range``) for a team of one, which numba's parallel code generation makes slower (a
+    quarter slower measured on the depth-space distances). Both run the same source, so they
+    compute the same results; the call picks by the calling thread's team size. Only where it
+    was measured to pay: the rasteriser's serial build is slower, the filter's the same."""
+
+    def __init__(self, fn) -> None:  # type: ignore[no-untyped-def]
+        self.parallel = _jit(parallel=True)(fn)
+        # a copy under its own name: numba caches compiled code by a function's qualified name
+        serial = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + "_serial")
+        serial.__qualname__ = fn.__qualname__ + "_serial"
+        self.serial = _jit()(serial)
+        functools.update_wrapper(self, fn)
+
+    def __call__(self, *args):  # type: ignore[no-untyped-def]
+        if nb.get_num_threads() == 1:
+            return self.serial(*args)
+        return self.parallel(*args)
 
 
 @_jit()
@@ -535,7 +560,7 @@ def _half(d, f, rho, limit):  # type: ignore[no-untyped-def]
     return min(int(math.ceil(rho * f / den)), limit)
 
 
-@_jit(parallel=True)
+@_Parallel
 def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, dist, arg, rx, rb):  # type: ignore[no-untyped-def]
     # the reference's search, with every window clipped to the obstacles' bounding box ``box``
     # (nothing outside it can be nearest; the scan order, hence the ties, is unchanged) and
@@ -547,6 +572,9 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
     oy0, oy1, ox0, ox1 = box[0], box[1], box[2], box[3]
     # dist, arg hold inf, -1 on entry
     ny = rb[1] - rb[0] + 1
+    # products with the reciprocals instead of the reference's quotients: one rounding apart
+    # (within the tolerance the kernels are tested to), and the search 10 % faster here
+    ifx, ify = 1.0 / fx, 1.0 / fy
     for i in nb.prange(max(ny, 0)):
         y = rb[0] + (i * _SCATTER) % ny  # the robot's rows are contiguous: spread them
         for x in range(rb[2], rb[3] + 1):
@@ -579,14 +607,15 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
                     if not o < max_depth:
                         continue
                     dfc = max(float(o), d)
-                    vx = ((xx - cx) * dfc - px) / fx
-                    vy = ((yy - cy) * dfc - py) / fy
+                    vx = ((xx - cx) * dfc - px) * ifx
+                    vy = ((yy - cy) * dfc - py) * ify
                     vz = dfc - d
-                    dd = math.sqrt(vx * vx + vy * vy + vz * vz)
+                    # squared (the root is monotone: the same nearest pixel), rooted once
+                    dd = vx * vx + vy * vy + vz * vz
                     if dd < best:
                         best = dd
                         bi = yy * w + xx
-            dist[y, x] = best
+            dist[y, x] = math.sqrt(best)
             arg[y, x] = bi
             rx[y, 0] = min(rx[y, 0], x)
             rx[y, 1] = x
