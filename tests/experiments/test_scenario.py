@@ -50,6 +50,18 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ({"controller": {"k_x": 1.0}}, r"controller.k_x: unknown key; valid keys: "),
         ({"cameras": [{"name": "a"}, {"name": "a"}]}, r"cameras: names must be unique"),
         ({"cameras": [{"preset": "realsense"}]}, r"cameras\[0\].preset: 'realsense' unknown"),
+        (
+            {"localization": {"refine_residual_std": -0.1}},
+            r"localization.refine_residual_std: must be > 0 \[Nm\]",
+        ),
+        (
+            {"localization": {"refine_residual_std": [0.1, 0.0]}},
+            r"localization.refine_residual_std: must be > 0",
+        ),
+        (
+            {"localization": {"refine_residual_scale": 0}},
+            r"localization.refine_residual_scale: must be > 0",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key(data, message):
@@ -86,3 +98,21 @@ def test_unknown_link_in_a_push_is_reported_with_the_valid_links():
         r"'link9'; available links: base, link1",
     ):
         make_pushers(sc, load_robot("lwr4p"))
+
+
+def test_refiner_residual_noise_comes_from_the_calibration_run():
+    import numpy as np
+
+    from coexist.experiments.runner import DEFAULT_RESIDUAL_STD_NM, refiner_residual_std
+
+    std = np.array([0.05, 0.08, 0.035, 0.03, 0.018, 0.018, 0.016])  # [Nm]
+    sc = parse_scenario({})
+    rms = np.sqrt(np.mean(std**2))
+    assert refiner_residual_std(sc, std) == pytest.approx(
+        sc.localization.refine_residual_scale * rms
+    )
+    assert refiner_residual_std(sc, None) == DEFAULT_RESIDUAL_STD_NM  # thresholds given
+    given = parse_scenario({"localization": {"refine_residual_std": 0.3}})
+    assert refiner_residual_std(given, std) == pytest.approx(0.3)
+    per_joint = parse_scenario({"localization": {"refine_residual_std": list(std)}})
+    np.testing.assert_allclose(refiner_residual_std(per_joint, None), std)

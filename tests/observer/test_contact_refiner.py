@@ -126,3 +126,30 @@ def test_bad_input(lwr, refiner):
         ContactRefiner(model, other_link_cost=-1.0)
     with pytest.raises(UnknownNameError, match="link3"):
         refiner.refine(Q, np.zeros(7), np.zeros(3), link="link1")
+    for bad in (0.0, -0.1, [0.1] * 6, [0.1] * 6 + [np.nan]):
+        with pytest.raises(InputError, match="residual_std_nm"):
+            ContactRefiner(model, residual_std_nm=bad)
+
+
+def test_per_joint_residual_noise(lwr, refiner):
+    """One value per joint: equal values are the scalar's search; a joint given a large noise
+    stops counting (here the wrist joints, given a residual no touch on link 5 can make)."""
+    model = refiner.robot
+    rng = np.random.default_rng(5)
+    sp = sample_surface_point(model, Q, "link5", rng)
+    F = -12.0 * sp.normal + 3.0 * np.cross(sp.normal, [0.0, 0.0, 1.0])
+    r = model.contact_jacobian(Q, "link5", sp.position).T @ F
+    prior = sp.position + np.array([0.03, -0.02, 0.01])
+    same = ContactRefiner(model, residual_std_nm=np.full(7, 0.2)).refine(Q, r, prior, "link5")
+    ref = refiner.refine(Q, r, prior, "link5")
+    assert same is not None and ref is not None
+    np.testing.assert_allclose(same.position, ref.position)
+    assert same.cost == pytest.approx(ref.cost)
+    noisy = r.copy()
+    noisy[5:] += 3.0
+    fooled = refiner.refine(Q, noisy, prior, "link5")
+    assert fooled is not None and fooled.link != "link5"  # only a wrist link explains it
+    sigma = np.array([0.2] * 5 + [1e3, 1e3])
+    deaf = ContactRefiner(model, residual_std_nm=sigma).refine(Q, noisy, prior, "link5")
+    assert deaf is not None and deaf.link == "link5"
+    assert np.linalg.norm(deaf.position - ref.position) < 0.01

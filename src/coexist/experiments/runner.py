@@ -56,6 +56,10 @@ STATE_CODES = {s: i for i, s in enumerate(ControlState)}
 FORCE_LEVER_TOL_M = 0.02
 #: a refined point that leaves at most this fraction of |r| unexplained is a fresh point [-]
 REFINE_FRESH_REL = 0.05
+#: the refiner's residual noise when no calibration run gives it [Nm]
+DEFAULT_RESIDUAL_STD_NM = 0.2
+#: lowest residual noise the refiner is given [Nm]
+RESIDUAL_STD_FLOOR_NM = 0.01
 
 
 def _to_link(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:
@@ -175,11 +179,13 @@ class RunResult:
 
 def calibrate_thresholds(
     sc: Scenario, desc: RobotDescription, world_desc: RobotDescription, q0: np.ndarray
-) -> np.ndarray:
-    """Run the task contact-free for ``observer.calibration_s`` and set thresholds from it."""
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """Run the task contact-free for ``observer.calibration_s``; the detection thresholds
+    [Nm] (n,) set from it, and the residual's standard deviation there [Nm] (n,) (None when
+    the scenario gives the thresholds and no run is made)."""
     oc = sc.observer
     if oc.thresholds is not None:
-        return np.array(oc.thresholds, dtype=float)
+        return np.array(oc.thresholds, dtype=float), None
     with World(world_desc, WorldConfig(), cameras=[], q0=q0) as world:
         model = RobotModel(desc, base_pose=world.robot.base_pose)
         ctrl = ContactController(model, make_trajectory(sc), _controller_config(sc))
@@ -188,14 +194,35 @@ def calibrate_thresholds(
         dt = world.config.fri.control_period_s
         zero = ContactInput(np.zeros(3), None, None, False, None)
         rmax = np.zeros(model.n)
+        rs = []
         for k in range(int(round(oc.calibration_s / dt))):
             world.step_control_period()
             s = nz(world.joint_state())
             r = obs.step(s.q, s.dq, s.tau, dt)
             if k * dt > 0.2:  # past the start-up transient
                 np.maximum(rmax, np.abs(r), out=rmax)
+                rs.append(r.copy())
             world.command_velocity(ctrl.step(s.t, s.q, zero).dq)
-    return oc.margin * rmax + oc.floor
+    std = np.std(rs, axis=0) if rs else None
+    return oc.margin * rmax + oc.floor, std
+
+
+def refiner_residual_std(sc: Scenario, calibrated_std: np.ndarray | None) -> float | np.ndarray:
+    """The refiner's residual noise ``sigma_r`` [Nm]: the scenario's value, else
+    ``refine_residual_scale`` times the calibration run's residual spread (the RMS over the
+    joints of each joint's standard deviation: in contact the residual lags the force and the
+    arm moves faster than in the contact-free run), else the refiner's default.
+
+    One value for all joints: weighting each joint by its own contact-free spread was measured
+    worse (it trusts the quiet wrist joints, whose residual in contact carries the model's
+    errors of the fast yielding motion)."""
+    lc = sc.localization
+    if lc.refine_residual_std is not None:
+        return np.asarray(lc.refine_residual_std, dtype=float)
+    if calibrated_std is None:
+        return DEFAULT_RESIDUAL_STD_NM
+    rms = float(np.sqrt(np.mean(np.square(calibrated_std))))
+    return max(lc.refine_residual_scale * rms, RESIDUAL_STD_FLOOR_NM)
 
 
 def _joint_noise(sc: Scenario) -> JointNoise:
@@ -225,7 +252,7 @@ def run_scenario(
     nominal = RobotModel(desc)
     traj = make_trajectory(sc)
     q0 = start_posture(sc, nominal, traj)
-    thresholds = calibrate_thresholds(sc, desc, world_desc, q0)
+    thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0)
 
     cams = make_cameras(sc)
     pushers = make_pushers(sc, nominal)
@@ -276,6 +303,7 @@ def run_scenario(
             ContactRefiner(
                 model,
                 links=sc.robot.contact_links,
+                residual_std_nm=refiner_residual_std(sc, residual_std),
                 prior_std_m=lc.refine_prior_std,
                 radius=lc.refine_radius,
                 lever_tol_m=FORCE_LEVER_TOL_M,

@@ -11,9 +11,10 @@ The refiner takes the depth-space point as a prior and searches the real surface
 candidate links near it for the point that best explains ``r`` (a maximum a posteriori point
 under Gaussian residual noise and a Gaussian prior)::
 
-    cost(x) = |r - J_c(x)^T F*(x)|^2 / sigma_r^2 + |x - x_depth|^2 / sigma_d^2,
+    cost(x) = |W (r - J_c(x)^T F*(x))|^2 + |x - x_depth|^2 / sigma_d^2,   W = diag(1 / sigma_r),
 
-``F*(x)`` the least-squares force at ``x`` (lever arms under ``lever_tol_m`` regularised away,
+``sigma_r`` the residual's noise (one value for all joints, or one per joint), ``F*(x)`` the
+weighted least-squares force at ``x`` (lever arms under ``lever_tol_m`` regularised away,
 as :func:`~coexist.observer.force_estimator.estimate_force` drops them), kept only where it
 pushes into the surface (contacts push; the cosine between ``F*`` and the inward normal at
 least ``min_push_cos``), plus ``other_link_cost`` for a point on another link than the
@@ -85,11 +86,14 @@ def _costs(
     points: np.ndarray,
     r: np.ndarray,
     eps: float,
+    w: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Unexplained residual squared [Nm^2] and least-squares force [N] at each world point.
+    """Whitened unexplained residual squared [-] and weighted least-squares force [N] at each
+    world point.
 
-    ``J_c = J_v - S(x - o) J_w`` (eq. 10) for the points ``x`` (k, 3); the force solves
-    ``(J_c J_c^T + eps I) F = J_c r``.
+    ``J_c = J_v - S(x - o) J_w`` (eq. 10) for the points ``x`` (k, 3); with the per-joint
+    weights ``w = 1 / sigma_r`` [1/Nm] (n,) and ``W = diag(w)``, the force solves
+    ``(J_c W^2 J_c^T + eps mean(w^2) I) F = J_c W^2 r`` and the cost is ``|W (r - J_c^T F)|^2``.
     """
     d = points - origin  # (k, 3)
     # S(d) @ J_w row by row: (d x) applied to each column of J_w
@@ -97,11 +101,13 @@ def _costs(
     jc[:, 0] = jv[0] - (d[:, 1, None] * jw[2] - d[:, 2, None] * jw[1])
     jc[:, 1] = jv[1] - (d[:, 2, None] * jw[0] - d[:, 0, None] * jw[2])
     jc[:, 2] = jv[2] - (d[:, 0, None] * jw[1] - d[:, 1, None] * jw[0])
+    jc *= w
+    rw = r * w
     a = np.einsum("kin,kjn->kij", jc, jc)
-    a[:, [0, 1, 2], [0, 1, 2]] += eps
-    b = jc @ r
+    a[:, [0, 1, 2], [0, 1, 2]] += eps * float(np.mean(w * w))
+    b = jc @ rw
     f = np.linalg.solve(a, b[..., None])[..., 0]
-    e = r - np.einsum("kin,ki->kn", jc, f)
+    e = rw - np.einsum("kin,ki->kn", jc, f)
     return np.einsum("kn,kn->k", e, e), f
 
 
@@ -113,7 +119,9 @@ class ContactRefiner:
         links: links the contact may be on (default: the description's ``contact_links``,
             else every link with geometry).
         spacing: distance between surface samples of the coarse pass [m].
-        residual_std_nm: residual noise ``sigma_r`` [Nm] (about the detection thresholds).
+        residual_std_nm: residual noise ``sigma_r`` [Nm]: one value, or (n,) one per joint
+            (e.g. the residual's spread in contact-free motion, scaled for the observer's lag
+            in contact).
         prior_std_m: spread of the depth-space point around the contact ``sigma_d`` [m]: the
             one camera's error when the touch is hidden, a link's diameter.
         radius: only surface points within this of the prior are searched [m].
@@ -137,7 +145,7 @@ class ContactRefiner:
         robot: RobotModel,
         links: Sequence[str] | None = None,
         spacing: float = 0.02,
-        residual_std_nm: float = 0.2,
+        residual_std_nm: float | Sequence[float] | np.ndarray = 0.2,
         prior_std_m: float = 0.1,
         radius: float = 0.2,
         min_push_cos: float = -0.2,
@@ -145,9 +153,16 @@ class ContactRefiner:
         other_link_cost: float = 4.0,
         seed: int = 0,
     ) -> None:
+        sigma = np.asarray(residual_std_nm, dtype=float)
+        if sigma.ndim == 0:
+            sigma = np.full(robot.n, float(sigma))
+        if sigma.shape != (robot.n,) or not np.all(np.isfinite(sigma) & (sigma > 0)):
+            raise InputError(
+                f"residual_std_nm must be one positive number or {robot.n} (one per joint) "
+                f"[Nm], got {residual_std_nm}"
+            )
         for name, value in (
             ("spacing", spacing),
-            ("residual_std_nm", residual_std_nm),
             ("prior_std_m", prior_std_m),
             ("radius", radius),
             ("lever_tol_m", lever_tol_m),
@@ -171,7 +186,8 @@ class ContactRefiner:
                 raise UnknownNameError("link with geometry", name, tuple(meshes))
         self.links = tuple(links)
         self.spacing = float(spacing)
-        self.residual_std_nm = float(residual_std_nm)
+        self.residual_std_nm = sigma  # (n,) [Nm]
+        self._w = 1.0 / sigma
         self.prior_std_m = float(prior_std_m)
         self.radius = float(radius)
         self.min_push_cos = float(min_push_cos)
@@ -220,7 +236,8 @@ class ContactRefiner:
         if best is None:
             return None
         # the fine samples around the coarse best, on its link
-        fine = self._search(q, r, prior, link, self._fine, (best[1], best[2], 1.5 * self.spacing))
+        reach = (best[1], best[2], 1.5 * self.spacing)
+        fine = self._search(q, r, prior, link, self._fine, reach)
         if fine is not None and fine[0] <= best[0]:
             best = fine
         cost, on, x, normal = best
@@ -265,16 +282,14 @@ class ContactRefiner:
             pw = pw[near]
             nw = s.normals[near] @ R.T
             J6 = self.robot.link_jacobian(q, link)
-            un2, f = _costs(J6[:3], J6[3:], o, pw, r, eps)
+            un2, f = _costs(J6[:3], J6[3:], o, pw, r, eps, self._w)
             fn = np.linalg.norm(f, axis=1)
             push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
             ok = (push >= self.min_push_cos) | (fn < 1e-9)
             if not ok.any():
                 continue
             dp = pw - prior
-            cost = un2 / self.residual_std_nm**2 + np.einsum("ki,ki->k", dp, dp) / (
-                self.prior_std_m**2
-            )
+            cost = un2 + np.einsum("ki,ki->k", dp, dp) / self.prior_std_m**2
             if prior_link is not None and link != prior_link:
                 cost = cost + self.other_link_cost
             cost = np.where(ok, cost, np.inf)

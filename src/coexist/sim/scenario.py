@@ -184,6 +184,10 @@ class LocalizationConfig:
     residual_refine: bool = True
     refine_prior_std: float = 0.1  # spread of the depth point around the contact [m]
     refine_radius: float = 0.2  # search radius around the depth point [m]
+    # the residual's noise sigma_r [Nm], one value or one per joint; None: the calibration
+    # run's residual spread (RMS over the joints) times refine_residual_scale
+    refine_residual_std: float | tuple[float, ...] | None = None
+    refine_residual_scale: float = 2.0  # [-]
 
 
 @dataclass(frozen=True)
@@ -277,6 +281,16 @@ def _validate(sc: Scenario) -> None:
     for key in ("refine_prior_std", "refine_radius"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
+    rstd = sc.localization.refine_residual_std
+    if rstd is not None:
+        vals = (rstd,) if isinstance(rstd, float) else rstd
+        if not vals or not all(v > 0 for v in vals):
+            raise ConfigError(
+                f"localization.refine_residual_std: must be > 0 [Nm] (one value or one per "
+                f"joint), got {rstd}"
+            )
+    if not sc.localization.refine_residual_scale > 0:
+        raise ConfigError("localization.refine_residual_scale: must be > 0")
     from coexist.control.controller_config import ControllerConfig
 
     valid = {f.name for f in dataclasses.fields(ControllerConfig)}
