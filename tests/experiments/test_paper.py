@@ -74,11 +74,11 @@ def test_detection_and_task_metrics(paper):
 @pytest.mark.xfail(
     strict=False,
     reason="not met yet; measured here (2-core Xeon): localisation median 1.8 cm, link "
-    "accuracy 86 %, force error median 16 % (9 % of the observable part: contacts on link 3 "
-    "give a rank-2 J_c with a 10 cm lever arm); the camera's point alone 4.2 cm / 71 %. By "
-    "phase: the hand on link 3 1.2 cm / 100 %; the push on link 6 1.1 cm / 85 %; the push on "
-    "link 3 2.7 cm / 100 %; the box on link 5 2.6 cm / 73 % (ends on links 4 and 6 as the arm "
-    "yields, where the camera's link is right 42 %); the wedge 2.3 cm / 100 %",
+    "accuracy 85 %, force error median 15 % (9 % of the observable part: contacts on link 3 "
+    "give a rank-2 J_c with a 10 cm lever arm); the camera's point alone 4.1 cm / 70 %. By "
+    "phase: the hand on link 3 1.6 cm / 86 %; the push on link 6 1.1 cm / 84 %; the push on "
+    "link 3 2.5 cm / 99 %; the box on link 5 1.8 cm / 77 % (ends on links 4 and 6 as the arm "
+    "yields, where the camera's link is right 42 %); the wedge 2.4 cm / 100 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper

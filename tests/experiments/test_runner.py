@@ -138,3 +138,32 @@ def test_same_seed_same_run():
     b = run_scenario(sc, progress=False).log
     for key in ("q", "tau", "r", "force_est", "point_est", "state"):
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+
+
+def test_refinement_starts_from_every_near_candidate():
+    """The camera's candidates are priors of their own: a touch the isolated candidate is far
+    from is found from another one near it; the cheapest refinement wins."""
+    from coexist.experiments.observer_validation import sample_surface_point
+    from coexist.experiments.runner import refine_from_candidates
+    from coexist.observer import ContactRefiner
+    from coexist.robot import RobotModel, load_description
+
+    model = RobotModel(load_description("lwr4p"))
+    refiner = ContactRefiner(model, residual_std_nm=0.08)
+    q = np.array([0.3, 0.6, -0.4, -1.3, 0.5, 0.9, 0.2])
+    sp = sample_surface_point(model, q, "link5", np.random.default_rng(2))
+    F = -15.0 * sp.normal + 3.0 * np.cross(sp.normal, [0.0, 0.0, 1.0])
+    r = model.contact_jacobian(q, "link5", sp.position).T @ F
+    far = model.link_pose(q, "link3")[:3, 3]  # the isolated candidate: on link 3, far away
+    near = sp.position + np.array([0.02, -0.01, 0.0])
+    ref, spent = refine_from_candidates(refiner, q, r, [far, near], ["link3", "link5"], 0)
+    assert ref is not None and ref.link == "link5" and spent > 0
+    assert np.linalg.norm(ref.position - sp.position) < 0.015
+    alone = refiner.refine(q, r, far, "link3")
+    assert alone is None or np.linalg.norm(alone.position - sp.position) > 0.05
+    # two candidates on the touched link: the cheaper refinement (from the nearer one) is kept
+    other = sp.position + np.array([0.0, 0.03, 0.02])
+    ref2, _ = refine_from_candidates(refiner, q, r, [other, near], ["link5", "link5"], 1)
+    direct = refiner.refine(q, r, near, "link5")
+    assert ref2 is not None and direct is not None
+    np.testing.assert_allclose(ref2.position, direct.position)

@@ -8,10 +8,12 @@ re-rendering the virtual robot at the current ``q`` against the last filtered fr
 Contact point (each control period while the residual detects a contact): the localizer's
 candidates, carried by their links to the current ``q``; the one whose ``J_c^T`` explains the
 residual (:func:`~coexist.observer.isolate_contact`); then, beyond the paper and unless
-``[localization] residual_refine = false``, the surface point near it that best explains the
-residual (:class:`~coexist.observer.ContactRefiner`). A refined point that leaves at most 5 % of
-``|r|`` unexplained is a fresh point for the controller even while the camera sees nothing near
-the arm (the controller's safe stop is for a contact without a trustworthy ``J_c``).
+``[localization] residual_refine = false``, the surface point that best explains the residual
+near one of the three nearest candidates, each a prior of its own
+(:class:`~coexist.observer.ContactRefiner`; the cheapest wins). A refined point that leaves at
+most 5 % of ``|r|`` unexplained is a fresh point for the controller even while the camera sees
+nothing near the arm (the controller's safe stop is for a contact without a trustworthy
+``J_c``).
 
 Everything runs in one process and in simulated time, so results do not depend on the host's
 speed; wall-clock timings of each stage are measured and reported alongside.
@@ -21,6 +23,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -40,6 +43,7 @@ from coexist.observer import (
     CollisionDetector,
     ContactRefiner,
     MomentumObserver,
+    Refinement,
     isolate_contact,
 )
 from coexist.robot import RobotModel, load_description
@@ -56,10 +60,42 @@ STATE_CODES = {s: i for i, s in enumerate(ControlState)}
 FORCE_LEVER_TOL_M = 0.02
 #: a refined point that leaves at most this fraction of |r| unexplained is a fresh point [-]
 REFINE_FRESH_REL = 0.05
+#: the camera's nearest candidates the refiner starts from, each a prior of its own
+REFINE_PRIORS = 3
 #: the refiner's residual noise when no calibration run gives it [Nm]
 DEFAULT_RESIDUAL_STD_NM = 0.2
 #: lowest residual noise the refiner is given [Nm]
 RESIDUAL_STD_FLOOR_NM = 0.01
+
+
+def refine_from_candidates(
+    refiner: ContactRefiner,
+    q: np.ndarray,
+    r: np.ndarray,
+    points: Sequence[np.ndarray],
+    links: Sequence[str],
+    chosen: int,
+    max_priors: int = REFINE_PRIORS,
+) -> tuple[Refinement | None, float]:
+    """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
+    camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
+
+    Each candidate is a prior of its own, all alike (Remark 1: the camera may see several;
+    the one that isolates the residual, ``chosen``, and the nearest others, up to
+    ``max_priors``); the cheapest refinement wins. None when no candidate has a surface near
+    it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
+    3.3 cm in ``lwr4p_front``, the same within a point elsewhere.)"""
+    others = [i for i in range(len(points)) if i != chosen]
+    best: Refinement | None = None
+    spent = 0.0
+    for i in [chosen, *others[: max_priors - 1]]:
+        cand = refiner.refine(q, r, points[i], links[i])
+        if cand is None:
+            continue
+        spent += cand.seconds
+        if best is None or cand.cost < best.cost:
+            best = cand
+    return best, spent
 
 
 def _to_link(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:
@@ -372,13 +408,14 @@ def run_scenario(
                 c_pos = depth_pos = now[iso.chosen]
                 est = iso.estimate
                 if refiner is not None:
-                    # beyond the paper: the surface point near the camera's that best
-                    # explains the residual (a touch the one camera cannot see)
-                    ref = refiner.refine(s.q, r, depth_pos, depth_link)
+                    # beyond the paper: the surface point near the camera's candidates that
+                    # best explains the residual (a touch the one camera cannot see)
+                    links_now = [p.link for p in last_points]
+                    ref, spent = refine_from_candidates(refiner, s.q, r, now, links_now, iso.chosen)
+                    if loc is not None:
+                        contact_ms[-1] += spent * 1e3
                     if ref is not None:
                         c_link, c_pos, est = ref.link, ref.position, ref.estimate
-                        if loc is not None:
-                            contact_ms[-1] += ref.seconds * 1e3
                         if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
                             # the residual alone pins the point down: it is a fresh one,
                             # even while the camera sees nothing near the arm
