@@ -153,3 +153,31 @@ def test_per_joint_residual_noise(lwr, refiner):
     deaf = ContactRefiner(model, residual_std_nm=sigma).refine(Q, noisy, prior, "link5")
     assert deaf is not None and deaf.link == "link5"
     assert np.linalg.norm(deaf.position - ref.position) < 0.01
+
+
+def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
+    """The numba search over a link's samples gives the NumPy path's refinement (same link and
+    point, costs to rounding) on random touches, priors and weights."""
+    pytest.importorskip("numba")
+    from coexist.observer import contact_refiner as cr
+
+    model = refiner.robot
+    rng = np.random.default_rng(11)
+    weighted = ContactRefiner(model, residual_std_nm=[0.1, 0.12, 0.05, 0.05, 0.03, 0.03, 0.03])
+    cases = []
+    for link in ("link3", "link4", "link5", "link6", "link7"):
+        sp = sample_surface_point(model, Q, link, rng)
+        F = -rng.uniform(5, 30) * sp.normal + rng.normal(0, 3, 3)
+        r = model.contact_jacobian(Q, link, sp.position).T @ F + rng.normal(0, 0.05, 7)
+        prior = sp.position + rng.normal(0, 0.04, 3)
+        cases.append((r, prior, link))
+    fast = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
+    monkeypatch.setattr(cr, "_FAST", [None])
+    slow = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
+    assert cr._fast_kernels() is None
+    for pair_fast, pair_slow in zip(fast, slow, strict=True):
+        for a, b in zip(pair_fast, pair_slow, strict=True):
+            assert a is not None and b is not None
+            assert a.link == b.link
+            np.testing.assert_allclose(a.position, b.position, atol=1e-12)
+            assert a.cost == pytest.approx(b.cost, rel=1e-9, abs=1e-12)

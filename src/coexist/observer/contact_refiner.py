@@ -67,6 +67,21 @@ class Refinement(NamedTuple):
     seconds: float
 
 
+_FAST: list = []
+
+
+def _fast_kernels():  # type: ignore[no-untyped-def]
+    """The numba kernel module when numba is installed, else None (the NumPy path)."""
+    if not _FAST:
+        try:
+            from coexist.observer import _refiner_kernels
+        except ImportError:
+            _FAST.append(None)
+        else:
+            _FAST.append(_refiner_kernels)
+    return _FAST[0]
+
+
 class _Surface(NamedTuple):
     points: np.ndarray  # (k, 3) link frame [m]
     normals: np.ndarray  # (k, 3) link frame
@@ -271,10 +286,34 @@ class ContactRefiner:
             links, centre, reach = self.links, prior, self.radius
         else:
             links, centre, reach = (around[0],), around[1], around[2]
+        fast = _fast_kernels()
         for link in links:
             T = self.robot.link_pose(q, link)
             R, o = T[:3, :3], T[:3, 3]
             s = surfaces[link]
+            extra = self.other_link_cost if prior_link is not None and link != prior_link else 0.0
+            if fast is not None:  # the same search, one compiled pass over the samples
+                J6 = self.robot.link_jacobian(q, link)
+                c, k = fast.search_link(
+                    s.points,
+                    s.normals,
+                    np.ascontiguousarray(R),
+                    np.ascontiguousarray(o),
+                    prior,
+                    np.asarray(centre, dtype=float),
+                    float(reach**2),
+                    np.ascontiguousarray(J6[:3]),
+                    np.ascontiguousarray(J6[3:]),
+                    r,
+                    self._w,
+                    eps * float(np.mean(self._w**2)),
+                    1.0 / self.prior_std_m**2,
+                    self.min_push_cos,
+                    extra,
+                )
+                if k >= 0 and (best is None or c < best[0]):
+                    best = (float(c), link, R @ s.points[k] + o, R @ s.normals[k])
+                continue
             pw = s.points @ R.T + o
             near = np.einsum("ki,ki->k", pw - centre, pw - centre) < reach**2
             if not near.any():
@@ -289,9 +328,7 @@ class ContactRefiner:
             if not ok.any():
                 continue
             dp = pw - prior
-            cost = un2 + np.einsum("ki,ki->k", dp, dp) / self.prior_std_m**2
-            if prior_link is not None and link != prior_link:
-                cost = cost + self.other_link_cost
+            cost = un2 + np.einsum("ki,ki->k", dp, dp) / self.prior_std_m**2 + extra
             cost = np.where(ok, cost, np.inf)
             k = int(np.argmin(cost))
             if best is None or cost[k] < best[0]:
