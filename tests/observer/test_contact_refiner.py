@@ -172,7 +172,7 @@ def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
         prior = sp.position + rng.normal(0, 0.04, 3)
         cases.append((r, prior, link))
     fast = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
-    monkeypatch.setattr(cr, "_FAST", [None])
+    monkeypatch.setattr(cr, "_fast_kernels", lambda: None)
     slow = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
     assert cr._fast_kernels() is None
     for pair_fast, pair_slow in zip(fast, slow, strict=True):

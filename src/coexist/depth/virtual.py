@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.depth.backends import Backend, get_backend
 from coexist.depth.camera import Camera
 from coexist.errors import InputError, UnknownNameError
@@ -136,19 +137,9 @@ def closest_points_on_triangles(p: np.ndarray, tris: np.ndarray) -> np.ndarray:
     return out
 
 
-_FAST: list[object] = []
-
-
 def _fast_kernels():  # type: ignore[no-untyped-def]
     """The numba kernel module when numba is installed (for the point queries), else None."""
-    if not _FAST:
-        try:
-            from coexist.depth import _numba_kernels
-        except ImportError:
-            _FAST.append(None)
-        else:
-            _FAST.append(_numba_kernels)
-    return _FAST[0]
+    return optional_module("coexist.depth._numba_kernels")
 
 
 class _MeshSet:

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.errors import InputError, UnknownNameError
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 from coexist.robot.mesh import TriMesh, face_normals, sample_surface_faces
@@ -67,19 +68,9 @@ class Refinement(NamedTuple):
     seconds: float
 
 
-_FAST: list = []
-
-
 def _fast_kernels():  # type: ignore[no-untyped-def]
     """The numba kernel module when numba is installed, else None (the NumPy path)."""
-    if not _FAST:
-        try:
-            from coexist.observer import _refiner_kernels
-        except ImportError:
-            _FAST.append(None)
-        else:
-            _FAST.append(_refiner_kernels)
-    return _FAST[0]
+    return optional_module("coexist.observer._refiner_kernels")
 
 
 class _Surface(NamedTuple):
