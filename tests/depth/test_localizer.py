@@ -172,9 +172,11 @@ def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bars not met yet: p95 5.1 cm > 4 cm, link right 85 % < 95 %; the misses "
+    reason="issue 4 bars not met yet: p95 5.1 cm > 4 cm, link right 85 % < 95 % (six more "
+    "draws of 100 with other seeds: 91-95 %, p95 2.8-4.9 cm; 92 % over all 700); the misses "
     "are hands on the flange (link 7) or on a link within a centimetre of its neighbour, "
-    "whose padding hides the touched link from the camera behind the robot",
+    "whose padding hides the touched link from the camera behind the robot: the touched "
+    "link is then among the candidates (in all but 3 of the 700) but ranked second",
     strict=False,
 )
 def test_contact_point_meets_the_issue_bars(scene: Scene) -> None:
