@@ -167,3 +167,16 @@ def test_refinement_starts_from_every_near_candidate():
     direct = refiner.refine(q, r, near, "link5")
     assert ref2 is not None and direct is not None
     np.testing.assert_allclose(ref2.position, direct.position)
+
+
+def test_per_joint_residual_noise_of_the_wrong_length_names_the_key():
+    from coexist.errors import ConfigError
+
+    data = {
+        **BASE,
+        "observer": {"thresholds": [0.5] * 7},
+        "localization": {"refine_residual_std": [0.1, 0.1]},
+        "duration": 0.5,
+    }
+    with pytest.raises(ConfigError, match=r"localization.refine_residual_std: one value or 7"):
+        run_scenario(parse_scenario(data), progress=False)

@@ -249,9 +249,9 @@ def refiner_residual_std(sc: Scenario, calibrated_std: np.ndarray | None) -> flo
     joints of each joint's standard deviation: in contact the residual lags the force and the
     arm moves faster than in the contact-free run), else the refiner's default.
 
-    One value for all joints: weighting each joint by its own contact-free spread was measured
-    worse (it trusts the quiet wrist joints, whose residual in contact carries the model's
-    errors of the fast yielding motion)."""
+    One value for all joints: weighting each joint by its own contact-free spread (which
+    trusts the quiet wrist joints most) was measured worse, 5-7 cm against about 2 cm on the
+    ``paper`` logs."""
     lc = sc.localization
     if lc.refine_residual_std is not None:
         return np.asarray(lc.refine_residual_std, dtype=float)
@@ -310,6 +310,22 @@ def run_scenario(
         if len(rates) != 1:
             raise ConfigError(f"cameras: one frame rate for all cameras, got {sorted(rates)}")
         backend = None if lc.backend == "auto" else lc.backend
+        refiner = None
+        if lc.residual_refine:
+            sigma_r = refiner_residual_std(sc, residual_std)
+            if np.ndim(sigma_r) and np.size(sigma_r) != model.n:
+                raise ConfigError(
+                    f"localization.refine_residual_std: one value or {model.n} (one per joint "
+                    f"of {sc.robot.name}) [Nm], got {np.size(sigma_r)}"
+                )
+            refiner = ContactRefiner(
+                model,
+                links=sc.robot.contact_links,
+                residual_std_nm=sigma_r,
+                prior_std_m=lc.refine_prior_std,
+                radius=lc.refine_radius,
+                lever_tol_m=FORCE_LEVER_TOL_M,
+            )
         empty = None
         if lc.background:
             # the empty scene: pushers at their parking places (as at t = 0), robot hidden
@@ -334,18 +350,6 @@ def run_scenario(
             rho=lc.rho,
             backend=backend,
             history=history,
-        )
-        refiner = (
-            ContactRefiner(
-                model,
-                links=sc.robot.contact_links,
-                residual_std_nm=refiner_residual_std(sc, residual_std),
-                prior_std_m=lc.refine_prior_std,
-                radius=lc.refine_radius,
-                lever_tol_m=FORCE_LEVER_TOL_M,
-            )
-            if lc.residual_refine
-            else None
         )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         det = CollisionDetector(thresholds)
