@@ -180,3 +180,28 @@ def test_per_joint_residual_noise_of_the_wrong_length_names_the_key():
     }
     with pytest.raises(ConfigError, match=r"localization.refine_residual_std: one value or 7"):
         run_scenario(parse_scenario(data), progress=False)
+
+
+def test_replaying_the_refinement_on_the_log(relax_run):
+    """The refinement replayed on a run's log: the run's sigma_r is in metrics.json; the
+    refined point is no worse than the camera's; a refiner deaf to the residual keeps the
+    camera's point; bad logs are refused."""
+    from coexist.errors import InputError
+    from coexist.experiments.replay import replay_refinement, scenario_refiner
+
+    out, m = relax_run
+    sigma = np.array(m["refine_residual_std_nm"])
+    assert sigma.shape == (7,) and 0.01 <= sigma.min() <= sigma.max() < 0.2
+    log = dict(np.load(out / "log.npz"))
+    sc = _scenario([_push("link3", 2.5, 5.0, 12.0)], 8.0)
+    res = replay_refinement(log, scenario_refiner(sc, residual_std_nm=sigma), step=4)
+    assert res.samples > 50
+    assert res.link_accuracy >= 0.9
+    assert res.error_m_median <= res.depth_error_m_median + 0.005
+    deaf = replay_refinement(log, scenario_refiner(sc, residual_std_nm=1e6), step=4)
+    assert abs(deaf.error_m_median - deaf.depth_error_m_median) < 0.006  # the 5 mm samples
+    assert deaf.depth_error_m_median == res.depth_error_m_median
+    with pytest.raises(InputError, match="log lacks r"):
+        replay_refinement({k: v for k, v in log.items() if k != "r"}, scenario_refiner(sc))
+    with pytest.raises(InputError, match="step"):
+        replay_refinement(log, scenario_refiner(sc), step=0)

@@ -20,6 +20,8 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     metrics["scenario"] = res.scenario.name
     metrics["seed"] = res.scenario.seed
     metrics["thresholds_nm"] = res.thresholds.tolist()
+    if res.refine_residual_std is not None:  # what the refiner weighed the residual with
+        metrics["refine_residual_std_nm"] = res.refine_residual_std.tolist()
     metrics["snapshots"] = [{"t": round(s["t"], 3), "state": s["state"]} for s in res.snapshots]
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log = dict(res.log)

@@ -211,6 +211,8 @@ class RunResult:
     control_ms: list[float]
     snapshots: list[dict[str, Any]]
     link_names: tuple[str, ...]
+    #: the refiner's residual noise sigma_r [Nm] (one value or one per joint); None: no refiner
+    refine_residual_std: np.ndarray | None = None
 
 
 def calibrate_thresholds(
@@ -507,6 +509,7 @@ def run_scenario(
             control_ms,
             snaps.taken,
             model.link_names,
+            None if refiner is None else np.array(refiner.residual_std_nm),
         )
     finally:
         world.close()

@@ -1,0 +1,144 @@
+"""Replaying the residual refinement on a run's log, off the closed loop.
+
+A change to the refiner (its residual noise, its prior) changes how the arm yields in a closed
+loop run, and so where the next pushes land: two runs then differ in what they measure, not
+only in how well. Replayed on a logged run, the refiner sees the same configurations,
+residuals and camera points for every setting, and the settings compare on equal terms. This
+is how the runner's ``sigma_r`` was chosen (see ``docs/scenarios.md``).
+
+The log holds the camera's isolated candidate per tick (``point_depth``, ``link_depth``), not
+all of the camera's candidates, so a replay refines from that one prior (the runner also starts
+from two more). Errors are measured against the force-weighted mean of the true contacts and
+the link taking most of the force (``point_true``, ``link_true``): stricter than the run's
+metrics, which accept any touched link and the nearest touch.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from coexist.errors import InputError
+from coexist.experiments.runner import DEFAULT_RESIDUAL_STD_NM, FORCE_LEVER_TOL_M
+from coexist.observer import ContactRefiner
+from coexist.robot import RobotModel, load_description
+from coexist.sim.scenario import Scenario
+from coexist.sim.world import WorldConfig
+
+#: the log signals a replay reads
+REPLAY_KEYS = (
+    "t",
+    "q",
+    "r",
+    "detected",
+    "force_true",
+    "point_depth",
+    "link_depth",
+    "point_true",
+    "link_true",
+)
+
+
+class ReplayResult(NamedTuple):
+    """Result of :func:`replay_refinement` (medians over the replayed ticks).
+
+    Attributes:
+        error_m_median: refined point to the true contact point [m].
+        link_accuracy: fraction of ticks whose refined link is the true one [-].
+        depth_error_m_median: the camera's point to the true contact point [m].
+        depth_link_accuracy: the same for the camera's link [-].
+        samples: ticks replayed.
+        seconds: wall time of the replay [s].
+    """
+
+    error_m_median: float
+    link_accuracy: float
+    depth_error_m_median: float
+    depth_link_accuracy: float
+    samples: int
+    seconds: float
+
+
+def scenario_refiner(sc: Scenario, **overrides: Any) -> ContactRefiner:
+    """The refiner a run of ``sc`` builds (the world's robot base, the scenario's links and
+    ``[localization]`` settings), with ``overrides`` of its arguments (e.g. the run's
+    ``residual_std_nm`` from its ``metrics.json`` key ``refine_residual_std_nm``)."""
+    base = np.eye(4)
+    base[:3, 3] = WorldConfig().robot_base
+    model = RobotModel(load_description(sc.robot.name, package_dirs=sc.robot.package_dirs), base)
+    lc = sc.localization
+    kwargs: dict[str, Any] = {
+        "links": sc.robot.contact_links,
+        "residual_std_nm": DEFAULT_RESIDUAL_STD_NM,
+        "prior_std_m": lc.refine_prior_std,
+        "radius": lc.refine_radius,
+        "lever_tol_m": FORCE_LEVER_TOL_M,
+    }
+    kwargs.update(overrides)
+    return ContactRefiner(model, **kwargs)
+
+
+def replay_refinement(
+    log: Mapping[str, np.ndarray],
+    refiner: ContactRefiner,
+    step: int = 1,
+    min_force_n: float = 1.0,
+) -> ReplayResult:
+    """Refine the camera's point of every ``step``-th logged tick with a detected contact and
+    a true force over ``min_force_n`` [N], and measure both points against the truth.
+
+    Args:
+        log: a run's signals (``np.load(".../log.npz")``); needs :data:`REPLAY_KEYS`.
+        refiner: the refiner to replay (e.g. :func:`scenario_refiner`); its robot must be the
+            logged one, placed as in the run's world.
+        step: replay every ``step``-th eligible tick (>= 1).
+        min_force_n: smallest true contact force a tick needs [N].
+
+    Raises:
+        InputError: missing signals, a log of another robot, ``step < 1``, or no eligible tick.
+    """
+    t0 = time.perf_counter()
+    missing = [k for k in REPLAY_KEYS if k not in log]
+    if missing:
+        raise InputError(
+            f"log lacks {', '.join(missing)}; a replay needs {', '.join(REPLAY_KEYS)} "
+            "(the log.npz of `coexist run`)"
+        )
+    if int(step) < 1:
+        raise InputError(f"step must be >= 1, got {step}")
+    q = np.asarray(log["q"], dtype=float)
+    if q.ndim != 2 or q.shape[1] != refiner.robot.n:
+        raise InputError(
+            f"log configurations have shape {q.shape}, the refiner's robot "
+            f"{refiner.robot.name} has {refiner.robot.n} joints"
+        )
+    depth = np.asarray(log["point_depth"], dtype=float)
+    f_true = np.linalg.norm(np.asarray(log["force_true"], dtype=float), axis=1)
+    eligible = np.asarray(log["detected"]).astype(bool) & ~np.isnan(depth[:, 0])
+    eligible &= f_true > min_force_n
+    ticks = np.flatnonzero(eligible)[:: int(step)]
+    if ticks.size == 0:
+        raise InputError("no logged tick has a detected contact, a camera point and a true force")
+    r = np.asarray(log["r"], dtype=float)
+    truth = np.asarray(log["point_true"], dtype=float)
+    err, ok, derr, dok = [], [], [], []
+    for k in ticks:
+        link_d = str(log["link_depth"][k]) or None
+        ref = refiner.refine(q[k], r[k], depth[k], link_d)
+        point, link = (depth[k], link_d) if ref is None else (ref.position, ref.link)
+        true_link = str(log["link_true"][k])
+        err.append(float(np.linalg.norm(point - truth[k])))
+        ok.append(link == true_link)
+        derr.append(float(np.linalg.norm(depth[k] - truth[k])))
+        dok.append(link_d == true_link)
+    return ReplayResult(
+        float(np.median(err)),
+        float(np.mean(ok)),
+        float(np.median(derr)),
+        float(np.mean(dok)),
+        int(ticks.size),
+        time.perf_counter() - t0,
+    )
