@@ -22,7 +22,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from coexist.errors import InputError
-from coexist.experiments.runner import DEFAULT_RESIDUAL_STD_NM, FORCE_LEVER_TOL_M
+from coexist.experiments.runner import make_refiner
 from coexist.observer import ContactRefiner
 from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import Scenario
@@ -66,19 +66,8 @@ def scenario_refiner(sc: Scenario, **overrides: Any) -> ContactRefiner:
     """The refiner a run of ``sc`` builds (the world's robot base, the scenario's links and
     ``[localization]`` settings), with ``overrides`` of its arguments (e.g. the run's
     ``residual_std_nm`` from its ``metrics.json`` key ``refine_residual_std_nm``)."""
-    base = np.eye(4)
-    base[:3, 3] = WorldConfig().robot_base
-    model = RobotModel(load_description(sc.robot.name, package_dirs=sc.robot.package_dirs), base)
-    lc = sc.localization
-    kwargs: dict[str, Any] = {
-        "links": sc.robot.contact_links,
-        "residual_std_nm": DEFAULT_RESIDUAL_STD_NM,
-        "prior_std_m": lc.refine_prior_std,
-        "radius": lc.refine_radius,
-        "lever_tol_m": FORCE_LEVER_TOL_M,
-    }
-    kwargs.update(overrides)
-    return ContactRefiner(model, **kwargs)
+    desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
+    return make_refiner(sc, RobotModel(desc, WorldConfig().base_pose()), **overrides)
 
 
 def replay_refinement(

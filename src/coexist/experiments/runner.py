@@ -46,6 +46,7 @@ from coexist.observer import (
     Refinement,
     isolate_contact,
 )
+from coexist.observer.contact_refiner import DEFAULT_RESIDUAL_STD_NM
 from coexist.robot import RobotModel, load_description
 from coexist.robot.description import RobotDescription
 from coexist.robot.mismatch import scale_link_masses
@@ -62,8 +63,6 @@ FORCE_LEVER_TOL_M = 0.02
 REFINE_FRESH_REL = 0.05
 #: the camera's nearest candidates the refiner starts from, each a prior of its own
 REFINE_PRIORS = 3
-#: the refiner's residual noise when no calibration run gives it [Nm]
-DEFAULT_RESIDUAL_STD_NM = 0.2
 #: lowest residual noise the refiner is given [Nm]
 RESIDUAL_STD_FLOOR_NM = 0.01
 
@@ -263,6 +262,34 @@ def refiner_residual_std(sc: Scenario, calibrated_std: np.ndarray | None) -> flo
     return max(lc.refine_residual_scale * rms, RESIDUAL_STD_FLOOR_NM)
 
 
+def make_refiner(
+    sc: Scenario, model: RobotModel, calibrated_std: np.ndarray | None = None, **overrides: Any
+) -> ContactRefiner:
+    """The refiner a run of ``sc`` uses on ``model``: the scenario's links and
+    ``[localization]`` settings, ``sigma_r`` from :func:`refiner_residual_std`, and
+    ``overrides`` of the refiner's arguments.
+
+    Raises:
+        ConfigError: a per-joint ``refine_residual_std`` of another length than the robot's.
+    """
+    lc = sc.localization
+    sigma_r = refiner_residual_std(sc, calibrated_std)
+    if np.ndim(sigma_r) and np.size(sigma_r) != model.n:
+        raise ConfigError(
+            f"localization.refine_residual_std: one value or {model.n} (one per joint "
+            f"of {sc.robot.name}) [Nm], got {np.size(sigma_r)}"
+        )
+    kwargs: dict[str, Any] = {
+        "links": sc.robot.contact_links,
+        "residual_std_nm": sigma_r,
+        "prior_std_m": lc.refine_prior_std,
+        "radius": lc.refine_radius,
+        "lever_tol_m": FORCE_LEVER_TOL_M,
+    }
+    kwargs.update(overrides)
+    return ContactRefiner(model, **kwargs)
+
+
 def _joint_noise(sc: Scenario) -> JointNoise:
     n = sc.noise
     return JointNoise(n.q_std, n.dq_std, n.tau_std, n.tau_bias)
@@ -312,22 +339,7 @@ def run_scenario(
         if len(rates) != 1:
             raise ConfigError(f"cameras: one frame rate for all cameras, got {sorted(rates)}")
         backend = None if lc.backend == "auto" else lc.backend
-        refiner = None
-        if lc.residual_refine:
-            sigma_r = refiner_residual_std(sc, residual_std)
-            if np.ndim(sigma_r) and np.size(sigma_r) != model.n:
-                raise ConfigError(
-                    f"localization.refine_residual_std: one value or {model.n} (one per joint "
-                    f"of {sc.robot.name}) [Nm], got {np.size(sigma_r)}"
-                )
-            refiner = ContactRefiner(
-                model,
-                links=sc.robot.contact_links,
-                residual_std_nm=sigma_r,
-                prior_std_m=lc.refine_prior_std,
-                radius=lc.refine_radius,
-                lever_tol_m=FORCE_LEVER_TOL_M,
-            )
+        refiner = make_refiner(sc, model, residual_std) if lc.residual_refine else None
         empty = None
         if lc.background:
             # the empty scene: pushers at their parking places (as at t = 0), robot hidden

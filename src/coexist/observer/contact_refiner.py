@@ -68,6 +68,10 @@ class Refinement(NamedTuple):
     seconds: float
 
 
+#: the residual noise ``sigma_r`` a refiner assumes unless told [Nm]
+DEFAULT_RESIDUAL_STD_NM = 0.2
+
+
 def _fast_kernels():  # type: ignore[no-untyped-def]
     """The numba kernel module when numba is installed, else None (the NumPy path)."""
     return optional_module("coexist.observer._refiner_kernels")
@@ -91,7 +95,7 @@ def _costs(
     origin: np.ndarray,
     points: np.ndarray,
     r: np.ndarray,
-    eps: float,
+    eps_w: float,
     w: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Whitened unexplained residual squared [-] and weighted least-squares force [N] at each
@@ -99,7 +103,7 @@ def _costs(
 
     ``J_c = J_v - S(x - o) J_w`` (eq. 10) for the points ``x`` (k, 3); with the per-joint
     weights ``w = 1 / sigma_r`` [1/Nm] (n,) and ``W = diag(w)``, the force solves
-    ``(J_c W^2 J_c^T + eps mean(w^2) I) F = J_c W^2 r`` and the cost is ``|W (r - J_c^T F)|^2``.
+    ``(J_c W^2 J_c^T + eps_w I) F = J_c W^2 r`` and the cost is ``|W (r - J_c^T F)|^2``.
     """
     d = points - origin  # (k, 3)
     # S(d) @ J_w row by row: (d x) applied to each column of J_w
@@ -110,7 +114,7 @@ def _costs(
     jc *= w
     rw = r * w
     a = np.einsum("kin,kjn->kij", jc, jc)
-    a[:, [0, 1, 2], [0, 1, 2]] += eps * float(np.mean(w * w))
+    a[:, [0, 1, 2], [0, 1, 2]] += eps_w
     b = jc @ rw
     f = np.linalg.solve(a, b[..., None])[..., 0]
     e = rw - np.einsum("kin,ki->kn", jc, f)
@@ -151,7 +155,7 @@ class ContactRefiner:
         robot: RobotModel,
         links: Sequence[str] | None = None,
         spacing: float = 0.02,
-        residual_std_nm: float | Sequence[float] | np.ndarray = 0.2,
+        residual_std_nm: float | Sequence[float] | np.ndarray = DEFAULT_RESIDUAL_STD_NM,
         prior_std_m: float = 0.1,
         radius: float = 0.2,
         min_push_cos: float = -0.2,
@@ -198,6 +202,8 @@ class ContactRefiner:
         self.radius = float(radius)
         self.min_push_cos = float(min_push_cos)
         self.lever_tol_m = float(lever_tol_m)
+        # the regularisation lever_tol_m^2 of the normal matrix, in the weighted units
+        self._eps_w = self.lever_tol_m**2 * float(np.mean(self._w**2))
         self.other_link_cost = float(other_link_cost)
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
@@ -272,7 +278,6 @@ class ContactRefiner:
         """(cost, link, point, normal) of the cheapest admissible sample, None if none:
         within ``radius`` of the prior, or within ``around = (link, centre, reach)``."""
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
-        eps = self.lever_tol_m**2
         if around is None:
             links, centre, reach = self.links, prior, self.radius
         else:
@@ -297,7 +302,7 @@ class ContactRefiner:
                     np.ascontiguousarray(J6[3:]),
                     r,
                     self._w,
-                    eps * float(np.mean(self._w**2)),
+                    self._eps_w,
                     1.0 / self.prior_std_m**2,
                     self.min_push_cos,
                     extra,
@@ -312,7 +317,7 @@ class ContactRefiner:
             pw = pw[near]
             nw = s.normals[near] @ R.T
             J6 = self.robot.link_jacobian(q, link)
-            un2, f = _costs(J6[:3], J6[3:], o, pw, r, eps, self._w)
+            un2, f = _costs(J6[:3], J6[3:], o, pw, r, self._eps_w, self._w)
             fn = np.linalg.norm(f, axis=1)
             push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
             ok = (push >= self.min_push_cos) | (fn < 1e-9)

@@ -62,6 +62,12 @@ class WorldConfig:
     fri: FriConfig = field(default_factory=FriConfig)
     gravity: tuple[float, float, float] = (0.0, 0.0, -9.81)
 
+    def base_pose(self) -> np.ndarray:
+        """(4, 4) pose of the robot base in the world (at ``robot_base``, unrotated)."""
+        base = np.eye(4)
+        base[:3, 3] = self.robot_base
+        return base
+
     def default_camera(self) -> Camera:
         """The Kinect V2, ``camera_distance`` behind the robot base along +x."""
         eye = np.array(self.robot_base) + [self.camera_distance, 0.0, self.camera_height]
@@ -122,9 +128,9 @@ class World:
         q0: np.ndarray | None = None,
     ) -> None:
         self.config = config or WorldConfig()
-        base = np.eye(4)
-        base[:3, 3] = self.config.robot_base
-        self.robot = RobotModel(robot, base_pose=base, gravity=self.config.gravity)
+        self.robot = RobotModel(
+            robot, base_pose=self.config.base_pose(), gravity=self.config.gravity
+        )
         self.cameras = tuple(cameras) if cameras is not None else (self.config.default_camera(),)
         self.n = self.robot.n
         spec = self._build_spec(build_extra)
