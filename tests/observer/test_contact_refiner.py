@@ -126,6 +126,10 @@ def test_bad_input(lwr, refiner):
         ContactRefiner(model, other_link_cost=-1.0)
     with pytest.raises(UnknownNameError, match="link3"):
         refiner.refine(Q, np.zeros(7), np.zeros(3), link="link1")
+    with pytest.raises(InputError, match="one per prior"):
+        refiner.refine_any(Q, np.zeros(7), [np.zeros(3), np.ones(3)], ["link5"])
+    with pytest.raises(InputError, match="prior"):
+        refiner.refine_any(Q, np.zeros(7), [np.zeros(3), np.full(3, np.nan)], [None, None])
     for bad in (0.0, -0.1, [0.1] * 6, [0.1] * 6 + [np.nan]):
         with pytest.raises(InputError, match="residual_std_nm"):
             ContactRefiner(model, residual_std_nm=bad)

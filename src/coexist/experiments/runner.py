@@ -85,16 +85,9 @@ def refine_from_candidates(
     it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
     3.3 cm in ``lwr4p_front``, the same within a point elsewhere.)"""
     others = [i for i in range(len(points)) if i != chosen]
-    best: Refinement | None = None
-    spent = 0.0
-    for i in [chosen, *others[: max_priors - 1]]:
-        cand = refiner.refine(q, r, points[i], links[i])
-        if cand is None:
-            continue
-        spent += cand.seconds
-        if best is None or cand.cost < best.cost:
-            best = cand
-    return best, spent
+    order = [chosen, *others[: max_priors - 1]]
+    ref = refiner.refine_any(q, r, [points[i] for i in order], [links[i] for i in order])
+    return ref, 0.0 if ref is None else ref.seconds
 
 
 def _to_link(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:

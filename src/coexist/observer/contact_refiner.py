@@ -234,24 +234,52 @@ class ContactRefiner:
         Raises:
             InputError: wrong shapes or non-finite values.
         """
+        return self.refine_any(q, r, [prior], [link])
+
+    def refine_any(
+        self,
+        q: np.ndarray,
+        r: np.ndarray,
+        priors: Sequence[np.ndarray],
+        links: Sequence[str | None],
+    ) -> Refinement | None:
+        """The cheapest of the refinements from several priors (e.g. the camera's candidates,
+        each a prior of its own, with the link it put each on): each is searched as
+        :meth:`refine` searches one, and only the winner's force is estimated.
+
+        Returns:
+            The refinement (its ``prior_offset_m`` from its own prior, its ``seconds`` the
+            whole search), or None when no prior has a candidate link's surface near it.
+
+        Raises:
+            InputError: wrong shapes or non-finite values, or ``links`` not one per prior.
+        """
         t0 = time.perf_counter()
         q = self.robot.check_q(q)
         r = np.asarray(r, dtype=float)
-        prior = np.asarray(prior, dtype=float)
         if r.shape != (self.robot.n,) or not np.all(np.isfinite(r)):
             raise InputError(f"residual must be {self.robot.n} finite values [Nm], got {r}")
-        if prior.shape != (3,) or not np.all(np.isfinite(prior)):
-            raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
-        if link is not None and link not in self._coarse:
-            raise UnknownNameError("candidate link", link, self.links)
-        best = self._search(q, r, prior, link, self._coarse, None)
+        if len(priors) != len(links):
+            raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
+        best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+        best_prior = np.zeros(3)
+        for prior_in, link in zip(priors, links, strict=True):
+            prior = np.asarray(prior_in, dtype=float)
+            if prior.shape != (3,) or not np.all(np.isfinite(prior)):
+                raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
+            if link is not None and link not in self._coarse:
+                raise UnknownNameError("candidate link", link, self.links)
+            coarse = self._search(q, r, prior, link, self._coarse, None)
+            if coarse is None:
+                continue
+            # the fine samples around the coarse best, on its link
+            reach = (coarse[1], coarse[2], 1.5 * self.spacing)
+            fine = self._search(q, r, prior, link, self._fine, reach)
+            found = fine if fine is not None and fine[0] <= coarse[0] else coarse
+            if best is None or found[0] < best[0]:
+                best, best_prior = found, prior
         if best is None:
             return None
-        # the fine samples around the coarse best, on its link
-        reach = (best[1], best[2], 1.5 * self.spacing)
-        fine = self._search(q, r, prior, link, self._fine, reach)
-        if fine is not None and fine[0] <= best[0]:
-            best = fine
         cost, on, x, normal = best
         J = self.robot.contact_jacobian(q, on, x)
         est = estimate_force(J, r, atol=self.lever_tol_m)
@@ -261,7 +289,7 @@ class ContactRefiner:
             normal,
             est,
             est.residual_nm,
-            float(np.linalg.norm(x - prior)),
+            float(np.linalg.norm(x - best_prior)),
             float(cost),
             time.perf_counter() - t0,
         )
