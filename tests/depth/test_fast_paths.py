@@ -12,8 +12,10 @@ from scenes import pose
 
 from coexist.depth import _numpy_kernels as K
 from coexist.depth.camera import Camera, Intrinsics
+from coexist.depth.distances import DistanceImage
+from coexist.depth.filter import FilteredFrame
 from coexist.depth.localizer import _summary
-from coexist.depth.virtual import render_meshes
+from coexist.depth.virtual import VirtualImage, render_meshes
 from coexist.robot.mesh import box, sphere
 
 numba_kernels = pytest.importorskip("coexist.depth._numba_kernels")
@@ -30,6 +32,20 @@ def _scene(rng: np.random.Generator):  # type: ignore[no-untyped-def]
         y, x = rng.integers(0, 44), rng.integers(0, 60)
         df[y : y + 4, x : x + 4] = rng.uniform(0.7, 1.3)
     return dv, ids, df
+
+
+def _dimg(
+    d: np.ndarray,
+    a: np.ndarray,
+    box: tuple[int, int, int, int] | None = None,
+    origin: tuple[int, int] = (0, 0),
+) -> DistanceImage:
+    """A DistanceImage of CAM's size around the kernel's (maybe windowed) output."""
+    h, w = CAM.intrinsics.height, CAM.intrinsics.width
+    empty = np.full((h, w), np.inf, np.float32)
+    v = VirtualImage(empty, np.full((h, w), -1, np.int16), None, None, CAM, np.zeros(2), ("a", "b"))
+    f = FilteredFrame(0.0, empty, np.zeros((h, w), np.uint8), CAM, np.zeros(2), 4.5)
+    return DistanceImage(d, a, v, f, 0.15, 0.0, box, origin)
 
 
 def _scalar_reference(dv, ids, cand, df, md, fx, fy, cx, cy, rho):  # type: ignore[no-untyped-def]
@@ -94,6 +110,24 @@ def test_clipped_distances_equal_the_reference(seed: int) -> None:
         d3, a3 = numba_kernels.distances(*args, robot_box=robot_box)
         np.testing.assert_array_equal(d3, d0)
         np.testing.assert_array_equal(a3, a0)
+        # the window of those rows and columns only: the same image, every pixel read back
+        origin: list[tuple[int, int]] = []
+        d4, a4 = numba_kernels.distances(*args, robot_box=robot_box, origin=origin)
+        y0, x0 = max(robot_box[0], 0), max(robot_box[2], 0)
+        assert origin == [(y0, x0)] and d4.shape == (
+            min(robot_box[1], 47) - y0 + 1,
+            min(robot_box[3], 63) - x0 + 1,
+        )
+        win = _dimg(d4, a4, None, origin[0])
+        np.testing.assert_array_equal(win.distance, d0)
+        np.testing.assert_array_equal(win.nearest, a0)
+        assert win.min_distance == float(d0.min())
+        np.testing.assert_array_equal(win.distance_at(ry, rx), d0[ry, rx])
+        np.testing.assert_array_equal(win.nearest_at(ry, rx), a0[ry, rx])
+        cut_d, cut_a, cy0, cx0 = win.window(0, 47, 0, 63)  # cut to the window
+        assert (cy0, cx0) == (y0, x0)
+        np.testing.assert_array_equal(cut_d, d0[y0 : y0 + d4.shape[0], x0 : x0 + d4.shape[1]])
+        np.testing.assert_array_equal(cut_a, a0[y0 : y0 + d4.shape[0], x0 : x0 + d4.shape[1]])
     ys, xs = np.nonzero(np.isfinite(d0))
     assert found == [(ys.min(), ys.max(), xs.min(), xs.max())]
     oy, ox = np.nonzero(df < 4.5)
@@ -103,8 +137,10 @@ def test_clipped_distances_equal_the_reference(seed: int) -> None:
         want_flat = int(np.argmin(d0))
         cy, cx = np.nonzero(d0 < np.float32(d_th))
         want_box = (cy.min(), cy.max(), cx.min(), cx.max()) if len(cy) else (48, -1, 64, -1)
+        want = (want_flat, float(d0.flat[want_flat]), want_box)
         for b in (None, found[0]):
-            assert _summary(d0, d_th, b) == (want_flat, float(d0.flat[want_flat]), want_box)
+            assert _summary(_dimg(d0, a0, b), d_th) == want
+            assert _summary(_dimg(d4, a4, b, origin[0]), d_th) == want  # from the window
 
 
 def test_no_obstacle() -> None:
@@ -118,7 +154,7 @@ def test_no_obstacle() -> None:
     assert np.all(np.isinf(d)) and np.all(a == -1)
     assert found == [(48, -1, 64, -1)]
     assert numba_kernels.obstacle_box(df, 4.5) == (48, -1, 64, -1)
-    assert _summary(d, 0.02, found[0]) == (0, float("inf"), (48, -1, 64, -1))
+    assert _summary(_dimg(d, a, found[0]), 0.02) == (0, float("inf"), (48, -1, 64, -1))
 
 
 def test_surface_point_kernel_matches_numpy() -> None:

@@ -109,6 +109,17 @@ def test_numba_filter_equals_the_reference(seed: int) -> None:
         ys, xs = np.nonzero(a[0] < 4.5)
         box = (ys.min(), ys.max(), xs.min(), xs.max()) if len(ys) else (h, -1, w, -1)
         assert found == [box]
+        # told the rows and columns of the robot's pixels, it reads dv and ds only there: a
+        # robot confined to a box gives the reference's images whether or not it is told
+        ry, rx = slice(5, 21), slice(8, 31)
+        inner = np.full_like(dv, np.inf)
+        inner[ry, rx] = dv[ry, rx]
+        iargs = (dr, inner, ds, bg, *args[4:])
+        ref = K.robot_filter(*iargs)
+        for rb in (None, (5, 20, 8, 30), (3, 25, 0, 35)):
+            got = N.robot_filter(*iargs, robot_box=rb)
+            np.testing.assert_array_equal(got[0], ref[0])
+            np.testing.assert_array_equal(got[1], ref[1])
     assert set(np.unique(a[1])) <= {int(x) for x in Label}
 
 

@@ -387,13 +387,15 @@ def render_many(
 
 @_jit(parallel=True)
 def _label(
-    dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels, rlo, rhi
+    dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels, rlo, rhi, rb
 ):  # type: ignore[no-untyped-def]
-    # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none)
+    # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none);
+    # rb: (y0, y1, x0, x1) bounding the robot's pixels (dv is inf outside: not read there)
     h, w = dr.shape
     md = np.float32(max_depth)
     for y in nb.prange(h):
         lo, hi = w, -1
+        in_rows = rb[0] <= y <= rb[1]
         for x in range(w):
             d = dr[y, x]
             lab = OBSTACLE
@@ -401,7 +403,7 @@ def _label(
                 lab = NO_DATA
             elif d < near or d > far:
                 lab = OUT_OF_RANGE
-            elif d >= dv[y, x]:
+            elif in_rows and rb[2] <= x <= rb[3] and d >= dv[y, x]:
                 s = ds[y, x]
                 lim = s + surface_tol if math.isfinite(s) else dv[y, x] + rim_tol
                 lab = ROBOT if d <= lim else SHADOW
@@ -484,10 +486,14 @@ def robot_filter(
     bg_margin: float,
     open_radius: int,
     found: list[tuple[int, int, int, int]] | None = None,
+    robot_box: tuple[int, int, int, int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The backend's ``robot_filter``; ``found``: a list that gets the bounding box
-    ``(y0, y1, x0, x1)`` of the obstacle pixels of ``df`` (``y0 > y1``: none)."""
-    h = dr.shape[0]
+    ``(y0, y1, x0, x1)`` of the obstacle pixels of ``df`` (``y0 > y1``: none); ``robot_box``:
+    rows and columns bounding every pixel of ``dv`` that is not inf, when known (see
+    :func:`render`): the virtual images are read only inside it."""
+    h, w = dr.shape
+    rb = np.array((0, h - 1, 0, w - 1) if robot_box is None else robot_box, np.int64)
     box = np.empty(4, np.int64)
     with _team():
         df = np.empty(dr.shape, np.float32)
@@ -509,6 +515,7 @@ def robot_filter(
             labels,
             rlo,
             rhi,
+            rb,
         )
         if open_radius > 0:
             _open(df, open_radius, max_depth, rlo, rhi, np.empty_like(df))
@@ -566,7 +573,7 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
     # (nothing outside it can be nearest; the scan order, hence the ties, is unchanged) and
     # ``S`` the obstacle count integral over that box; rx[y] = (first, last) column of row y
     # given a distance (last < first: none, as on entry); rb: (y0, y1, x0, x1) bounding the
-    # robot's pixels (none outside)
+    # robot's pixels (none outside); dist, arg cover those rows and columns only
     h, w = dv.shape
     nl = candidate.shape[0]
     oy0, oy1, ox0, ox1 = box[0], box[1], box[2], box[3]
@@ -615,8 +622,8 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
                     if dd < best:
                         best = dd
                         bi = yy * w + xx
-            dist[y, x] = math.sqrt(best)
-            arg[y, x] = bi
+            dist[y - rb[0], x - rb[2]] = math.sqrt(best)
+            arg[y - rb[0], x - rb[2]] = bi
             rx[y, 0] = min(rx[y, 0], x)
             rx[y, 1] = x
 
@@ -635,11 +642,16 @@ def distances(
     box: tuple[int, int, int, int] | None = None,
     found: list[tuple[int, int, int, int]] | None = None,
     robot_box: tuple[int, int, int, int] | None = None,
+    origin: list[tuple[int, int]] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The backend's ``distances``; ``box``: the obstacles' bounding box when known (see
     :func:`obstacle_box`); ``found``: a list that gets the bounding box ``(y0, y1, x0, x1)`` of
     the pixels given a distance (``y0 > y1``: none); ``robot_box``: rows and columns bounding
-    every robot pixel when known (see :func:`render`)."""
+    every robot pixel when known (see :func:`render`).
+
+    ``origin``: a list that gets ``(row, col)`` of the returned images' first pixel: they then
+    cover only the rows and columns of ``robot_box`` (outside them every distance is inf and
+    every index -1), which saves filling two whole images per call."""
     h, w = dv.shape
     if robot_box is None:
         rb = np.array([0, h - 1, 0, w - 1], np.int64)
@@ -647,8 +659,9 @@ def distances(
         ry0, ry1, rx0, rx1 = robot_box
         rb = np.array([max(ry0, 0), min(ry1, h - 1), max(rx0, 0), min(rx1, w - 1)], np.int64)
     y0, y1, x0, x1 = obstacle_box(df, max_depth) if box is None else box
-    dist = np.full((h, w), np.inf, np.float32)
-    arg = np.full((h, w), -1, np.int32)
+    shape = (max(int(rb[1] - rb[0]) + 1, 0), max(int(rb[3] - rb[2]) + 1, 0))
+    dist = np.full(shape, np.inf, np.float32)
+    arg = np.full(shape, -1, np.int32)
     S = np.empty((y1 - y0 + 2, x1 - x0 + 2) if y0 <= y1 else (1, 1), np.int32)
     rx = np.empty((h, 2), np.int64)
     rx[:, 0], rx[:, 1] = w, -1
@@ -664,7 +677,14 @@ def distances(
             )
         else:
             found.append((h, -1, w, -1))
-    return dist, arg
+    if origin is not None:
+        origin.append((int(rb[0]), int(rb[2])))
+        return dist, arg
+    full_d = np.full((h, w), np.inf, np.float32)
+    full_a = np.full((h, w), -1, np.int32)
+    full_d[rb[0] : rb[1] + 1, rb[2] : rb[3] + 1] = dist
+    full_a[rb[0] : rb[1] + 1, rb[2] : rb[3] + 1] = arg
+    return full_d, full_a
 
 
 @_jit()

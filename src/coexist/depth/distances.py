@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -33,31 +34,85 @@ DEFAULT_RHO = 0.10
 class DistanceImage:
     """Per robot pixel, the distance to the nearest obstacle pixel.
 
+    The backend may compute only a window of the image (the rows and columns bounding the
+    robot's pixels: nothing outside it has a distance); :attr:`distance` and :attr:`nearest`
+    give the whole images, built on first use, and the ``*_at`` and :meth:`window` accessors
+    read the window without building them.
+
     Attributes:
-        distance: (H, W) float32 [m]; +inf where the pixel is not a candidate robot pixel or no
-            obstacle lies in its window.
-        nearest: (H, W) int32 flat index ``row * W + col`` of the nearest obstacle pixel, -1
-            none.
+        window_distance: (h, w) float32 [m] of the pixels from ``origin`` on; +inf where the
+            pixel is not a candidate robot pixel or no obstacle lies in its window.
+        window_nearest: (h, w) int32 flat index ``row * W + col`` (of the whole image) of the
+            nearest obstacle pixel, -1 none.
         virtual: the robot image the distances are from.
         filtered: the filtered frame the obstacles are from.
         rho: half-side of the surveillance cube [m].
         seconds: time spent [s].
         box: ``(y0, y1, x0, x1)`` rows and columns (inclusive) bounding the finite distances
             (``y0 > y1``: none), when the backend reports it; None: unknown.
+        origin: ``(row, col)`` of the window's first pixel in the image.
     """
 
-    distance: np.ndarray  # (H, W) float32 [m]
-    nearest: np.ndarray  # (H, W) int32
+    window_distance: np.ndarray  # (h, w) float32 [m]
+    window_nearest: np.ndarray  # (h, w) int32
     virtual: VirtualImage
     filtered: FilteredFrame
     rho: float
     seconds: float = 0.0
     box: tuple[int, int, int, int] | None = None
+    origin: tuple[int, int] = (0, 0)
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(H, W) of the whole image [px]."""
+        h, w = self.virtual.depth.shape
+        return int(h), int(w)
+
+    def _whole(self, window: np.ndarray, fill: float) -> np.ndarray:
+        if window.shape == self.shape:
+            return window
+        out = np.full(self.shape, fill, window.dtype)
+        y, x = self.origin
+        out[y : y + window.shape[0], x : x + window.shape[1]] = window
+        return out
+
+    @cached_property
+    def distance(self) -> np.ndarray:
+        """(H, W) float32 [m]: the whole distance image (+inf: no distance)."""
+        return self._whole(self.window_distance, np.inf)
+
+    @cached_property
+    def nearest(self) -> np.ndarray:
+        """(H, W) int32: the whole image of nearest obstacle pixels' flat indices (-1: none)."""
+        return self._whole(self.window_nearest, -1)
+
+    def window(self, y0: int, y1: int, x0: int, x1: int) -> tuple[np.ndarray, np.ndarray, int, int]:
+        """``(distance, nearest, row, col)``: the image's rows ``y0..y1`` and columns
+        ``x0..x1`` (inclusive) cut to the computed window (no distance lies outside it),
+        with the image coordinates of the cut's first pixel."""
+        oy, ox = self.origin
+        h, w = self.window_distance.shape
+        a, b = max(y0 - oy, 0), max(min(y1 - oy + 1, h), 0)
+        c, d = max(x0 - ox, 0), max(min(x1 - ox + 1, w), 0)
+        a, c = min(a, b), min(c, d)
+        return self.window_distance[a:b, c:d], self.window_nearest[a:b, c:d], a + oy, c + ox
+
+    def distance_at(self, ys: np.ndarray | int, xs: np.ndarray | int) -> np.ndarray:
+        """Distances [m] of the image pixels ``(ys, xs)``, which lie in the window."""
+        oy, ox = self.origin
+        return self.window_distance[np.subtract(ys, oy), np.subtract(xs, ox)]
+
+    def nearest_at(self, ys: np.ndarray | int, xs: np.ndarray | int) -> np.ndarray:
+        """Nearest obstacle pixels' flat indices of the image pixels ``(ys, xs)`` (in the
+        window)."""
+        oy, ox = self.origin
+        return self.window_nearest[np.subtract(ys, oy), np.subtract(xs, ox)]
 
     @property
     def min_distance(self) -> float:
         """The smallest distance [m] (inf: no obstacle near any candidate pixel)."""
-        return float(self.distance.min()) if self.distance.size else float("inf")
+        d = self.window_distance
+        return float(d.min()) if d.size else float("inf")
 
     def obstacle_depth(self, flat_index: int, robot_depth: float) -> float:
         """Depth used for obstacle pixel ``flat_index`` against a robot pixel at
@@ -98,8 +153,14 @@ def depth_distances(
     be = get_backend(backend)
     extra: dict = {}
     found: list[tuple[int, int, int, int]] = []
+    origin: list[tuple[int, int]] = []
     if be.name == "numba":  # knows the frame's obstacle box, reports where distances are
-        extra = {"box": filtered.obstacle_box(), "found": found, "robot_box": virtual.box}
+        extra = {
+            "box": filtered.obstacle_box(),
+            "found": found,
+            "robot_box": virtual.box,
+            "origin": origin,
+        }
     dist, arg = be.distances(
         virtual.depth,
         virtual.link_id,
@@ -121,4 +182,5 @@ def depth_distances(
         float(rho),
         time.perf_counter() - t0,
         found[0] if found else None,
+        origin[0] if origin else (0, 0),
     )

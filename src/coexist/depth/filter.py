@@ -224,7 +224,9 @@ class RobotFilter:
             )
         bg = bgm.depth if bgm is not None else _zeros_like(frame.depth)
         found: list[tuple[int, int, int, int]] = []
-        extra = {"found": found} if self.backend.name == "numba" else {}
+        extra: dict = {}
+        if self.backend.name == "numba":  # reports the obstacles' box, skips the robot's
+            extra = {"found": found, "robot_box": virtual.box}
         df, labels = self.backend.robot_filter(
             frame.depth,
             virtual.depth,

@@ -140,7 +140,10 @@ class ContactLocalizer:
         backend: kernel backend (``"numpy"``, ``"numba"``, ``"cuda"``; None: default).
         robot_filter: the filter (default: ``RobotFilter(backend)``), e.g. with backgrounds.
         history: joint history used to find the configuration at a frame's time.
-        cell: mesh simplification cell of the padded meshes [m] (see VirtualRenderer).
+        cell: mesh simplification cell of the padded meshes [m] (see VirtualRenderer); the
+            default 2 cm, a third of the default padding, halves the faces drawn at no cost
+            in accuracy (measured on 300 hands against 1 cm) and keeps no robot pixel of the
+            real CAD meshes as an obstacle.
         renderer: a prepared VirtualRenderer (overrides padding, cell, backend of the render).
         label_surface: also render the unpadded robot when filtering, so the label image
             tells robot from shadow by the real surface (else by ``RobotFilter.rim_tol``
@@ -164,7 +167,7 @@ class ContactLocalizer:
         backend: str | Backend | None = None,
         robot_filter: RobotFilter | None = None,
         history: JointHistory | None = None,
-        cell: float = 0.01,
+        cell: float = 0.02,
         renderer: VirtualRenderer | None = None,
         tie_tol: float = 0.005,
         label_surface: bool = False,
@@ -367,7 +370,7 @@ class ContactLocalizer:
             t_dist += di.seconds
             dimgs.append(di)
             t1 = time.perf_counter()
-            summary = _summary(di.distance, self.d_th, di.box)
+            summary = _summary(di, self.d_th)
             candidates += self._candidates(q, di, summary)
             t_contact += time.perf_counter() - t1
             min_d = min(min_d, summary[1])
@@ -397,7 +400,7 @@ class ContactLocalizer:
     def _candidates(
         self, q: np.ndarray, di: DistanceImage, summary: tuple | None = None
     ) -> list[ContactPoint]:
-        flat, best, box = summary if summary is not None else _summary(di.distance, self.d_th)
+        flat, best, box = summary if summary is not None else _summary(di, self.d_th)
         if not np.isfinite(best):
             return []
         seeds = [flat]
@@ -413,12 +416,12 @@ class ContactLocalizer:
         from scipy import ndimage
 
         if box is None:
-            box = _summary(di.distance, self.d_th)[2]
-        y0, y1, x0, x1 = box[0], box[1] + 1, box[2], box[3] + 1
-        dsub = di.distance[y0:y1, x0:x1]
+            box = _summary(di, self.d_th)[2]
+        dsub, _, y0, x0 = di.window(*box)
+        y1, x1 = y0 + dsub.shape[0], x0 + dsub.shape[1]
         sub = dsub < self.d_th
         ids = di.virtual.link_id[y0:y1, x0:x1]
-        w = di.distance.shape[1]
+        w = di.shape[1]
         out = []
         for k in np.unique(ids[sub]):
             lab, n = ndimage.label(sub & (ids == k), structure=np.ones((3, 3), bool))
@@ -435,10 +438,10 @@ class ContactLocalizer:
         distances, treated as one point (Remark 2)."""
         from scipy import ndimage
 
-        h, w = di.distance.shape
         r = self._tie_radius_px
-        y0, y1, x0, x1 = max(y - r, 0), min(y + r + 1, h), max(x - r, 0), min(x + r + 1, w)
-        sub = di.distance[y0:y1, x0:x1] <= di.distance[y, x] + self.tie_tol
+        dsub, _, y0, x0 = di.window(y - r, y + r, x - r, x + r)
+        y1, x1 = y0 + dsub.shape[0], x0 + dsub.shape[1]
+        sub = dsub <= di.distance_at(y, x) + self.tie_tol
         sub &= di.virtual.link_id[y0:y1, x0:x1] == di.virtual.link_id[y, x]
         lab, _ = ndimage.label(sub, structure=np.ones((3, 3), bool))
         ys, xs = np.nonzero(lab == lab[y - y0, x - x0])
@@ -451,7 +454,7 @@ class ContactLocalizer:
         y, x = divmod(flat, w)
         link = v.link_names[int(v.link_id[y, x])]
         ys, xs = self._tie_region(di, y, x)
-        o = di.nearest[ys, xs]
+        o = di.nearest_at(ys, xs)
         oy, ox = np.divmod(o, w)
         dv = v.depth[ys, xs].astype(float)
         df = di.filtered.depth[oy, ox].astype(float)
@@ -468,7 +471,7 @@ class ContactLocalizer:
         return ContactPoint(
             link,
             position,
-            float(di.distance[y, x]),
+            float(di.distance_at(y, x)),
             float(np.linalg.norm(p_obst - position)),
             float(direct_d),
             (x, y),
@@ -492,37 +495,33 @@ class ContactLocalizer:
         return tuple(kept)
 
 
-def _summary(
-    dist: np.ndarray, d_th: float, box: tuple[int, int, int, int] | None = None
-) -> tuple[int, float, tuple[int, int, int, int]]:
+def _summary(di: DistanceImage, d_th: float) -> tuple[int, float, tuple[int, int, int, int]]:
     """``(flat, best, box)`` of a distance image: the first minimum's flat index and value (as
-    ``np.argmin``), the bounding box ``(y0, y1, x0, x1)`` of the pixels under ``d_th`` (y0 > y1
-    when none). ``box``: bounds of the finite distances when known (only it is scanned). One
-    compiled pass when numba is installed."""
-    h, w = dist.shape
+    ``np.argmin`` of the whole image), the bounding box ``(y0, y1, x0, x1)`` of the pixels under
+    ``d_th`` (y0 > y1 when none). Only the computed window is scanned, cut to the bounds of
+    the finite distances where the backend reported them. One compiled pass when numba is
+    installed."""
+    h, w = di.shape
+    none = (h, -1, w, -1)
+    box = di.box if di.box is not None else (0, h - 1, 0, w - 1)
+    if box[0] > box[1]:
+        return 0, float("inf"), none
+    dist, _, by, bx = di.window(*box)
+    if dist.size == 0:
+        return 0, float("inf"), none
     try:
         from coexist.depth._numba_kernels import distance_summary
     except ImportError:
-        flat = int(np.argmin(dist))
+        j = int(np.argmin(dist))
+        best = float(dist.flat[j])
         ys, xs = np.nonzero(dist < d_th)
-        if len(ys):
-            close = (int(ys.min()), int(ys.max()), int(xs.min()), int(xs.max()))
-        else:
-            close = (h, -1, w, -1)
-        return flat, float(dist.flat[flat]), close
-    by, bx = 0, 0
-    if box is not None:
-        if box[0] > box[1]:
-            return 0, float("inf"), (h, -1, w, -1)
-        by, bx = box[0], box[2]
-        dist = dist[box[0] : box[1] + 1, box[2] : box[3] + 1]
-    # float64 threshold: the box holds every pixel NumPy's ``dist < d_th`` may count
-    flat, best, y0, y1, x0, x1 = distance_summary(dist, float(d_th))
-    if not np.isfinite(best):
-        flat = by = bx = 0
-    fy, fx = divmod(int(flat), dist.shape[1])
-    if y0 <= y1:
-        close = (int(y0) + by, int(y1) + by, int(x0) + bx, int(x1) + bx)
+        y0, y1 = (int(ys.min()), int(ys.max())) if len(ys) else (0, -1)
+        x0, x1 = (int(xs.min()), int(xs.max())) if len(ys) else (0, -1)
     else:
-        close = (h, -1, w, -1)
+        # float64 threshold: the box holds every pixel NumPy's ``dist < d_th`` may count
+        j, best, y0, y1, x0, x1 = distance_summary(dist, float(d_th))
+    if not np.isfinite(best):
+        return 0, float(best), none
+    fy, fx = divmod(int(j), dist.shape[1])
+    close = (int(y0) + by, int(y1) + by, int(x0) + bx, int(x1) + bx) if y0 <= y1 else none
     return (fy + by) * w + fx + bx, float(best), close
