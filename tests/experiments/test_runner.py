@@ -113,8 +113,14 @@ def test_outputs_are_written(relax_run):
         ("state", (n,)),
         ("link_est", (n,)),
         ("link_true", (n,)),
+        ("pusher_pos", (n, 1, 3)),
     ):
         assert log[key].shape == shape, key
+    # the hand waits at its parking place, then comes within reach of link 3
+    np.testing.assert_allclose(log["pusher_pos"][0, 0], HAND["park"], atol=1e-3)
+    assert np.linalg.norm(log["pusher_pos"][-1, 0] - log["pusher_pos"][0, 0]) > 0.1 or np.any(
+        np.linalg.norm(log["pusher_pos"][:, 0] - HAND["park"], axis=1) > 0.5
+    )
     assert (out / "fig5.png").stat().st_size > 20_000
     assert (out / "snapshots.png").stat().st_size > 20_000
     assert [s["state"] for s in saved["snapshots"]] == ["relax", "relax", "idle"]

@@ -62,6 +62,8 @@ def test_builtin_paper_scenario_has_the_papers_events():
             {"localization": {"refine_residual_scale": 0}},
             r"localization.refine_residual_scale: must be > 0",
         ),
+        ({"localization": {"cell": -0.01}}, r"localization.cell: must be >= 0 \[m\]"),
+        ({"localization": {"cell": 0.1}}, r"localization.cell: .* small against the padding"),
     ],
 )
 def test_bad_scenarios_name_the_key(data, message):

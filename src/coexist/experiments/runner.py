@@ -354,6 +354,7 @@ def run_scenario(
             model,
             candidate_links=sc.robot.contact_links,
             padding=lc.padding,
+            cell=lc.cell,
             rho=lc.rho,
             backend=backend,
             history=history,
@@ -496,6 +497,7 @@ def run_scenario(
                 task_error=out.task_error,
                 min_distance=loc.min_distance if loc is not None else np.nan,
                 loc_status=loc.status if loc is not None else "",
+                pusher_pos=np.array([p.position(world) for p in pushers]).reshape(-1, 3),
             )
             if out.state != state_prev:
                 snaps.on_state(s.t, out.state)

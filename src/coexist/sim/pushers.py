@@ -253,6 +253,7 @@ class LinkPusher(Pusher):
 
     standoff = 0.12  # [m]
     approach_s = 1.0  # time to close the stand-off distance [s]: a gentle touch, no impact
+    shove_s = 0.5  # time to reach ``depth`` past the link point (and then ``hold_depth``) [s]
 
     def __init__(self, spec: PusherSpec, park: np.ndarray, pushes: Sequence[PushConfig]) -> None:
         super().__init__(spec)
@@ -311,7 +312,13 @@ class LinkPusher(Pusher):
             if t < push.release:
                 span = push.release - push.contact
                 fcap = f0 + (f1 - f0) * ((t - push.contact) / span if span > 0 else 1.0)
-                return lerp(p, deep, push.contact, push.contact + 0.5), fcap
+                t_deep = push.contact + self.shove_s
+                if push.hold_depth is None or t < t_deep:
+                    return lerp(p, deep, push.contact, t_deep), fcap
+                # a shove, then held still at hold_depth: an arm that yielded and comes back
+                # meets the obstacle where it stands (wedged) instead of going round it
+                hold = p + d * push.hold_depth  # (p: the leading face at the link point)
+                return lerp(deep, hold, t_deep, t_deep + self.shove_s), fcap
             # let go briskly and clear the way: the arm resumes its task right after
             t_back = min(push.release + 0.3, end)
             back = pre - d * self.standoff

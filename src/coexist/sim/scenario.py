@@ -178,6 +178,7 @@ class LocalizationConfig:
     rate_hz: float = 200.0  # contact point estimation rate (paper: about 170 Hz)
     rho: float = 0.10  # surveillance cube half-size [m]
     padding: float = 0.03  # enlargement of the virtual robot [m]
+    cell: float = 0.02  # vertex-clustering cell of the rendered padded meshes [m] (0: full)
     backend: str = "auto"
     background: bool = True  # model the empty scene so table/walls are not obstacles
     # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
@@ -205,6 +206,7 @@ class PushConfig:
     max_force: float | None = None  # force cap during this push [N]
     max_force_end: float | None = None  # cap at release (linear ramp from max_force) [N]
     follow: bool = False  # keep tracking the link point while pushing
+    hold_depth: float | None = None  # after the shove to ``depth``, hold here [m] (None: depth)
 
 
 @dataclass(frozen=True)
@@ -281,6 +283,11 @@ def _validate(sc: Scenario) -> None:
     for key in ("refine_prior_std", "refine_radius"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
+    if not 0 <= sc.localization.cell < sc.localization.padding + 0.02:
+        raise ConfigError(
+            f"localization.cell: must be >= 0 [m] (0: the full meshes) and small against the "
+            f"padding ({sc.localization.padding} m), got {sc.localization.cell}"
+        )
     rstd = sc.localization.refine_residual_std
     if rstd is not None:
         vals = (rstd,) if isinstance(rstd, float) else rstd

@@ -1,0 +1,56 @@
+"""LinkPusher's scripted spring target: approach, shove to ``depth``, hold (``hold_depth``),
+withdraw, in the MuJoCo world."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import coexist  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+from coexist.robot import load_description
+from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
+from coexist.sim.scenario import PushConfig
+from coexist.sim.world import World
+
+PARK = np.array([-0.3, -1.0, 0.65])
+
+
+def _targets(hold_depth: float | None) -> tuple[LinkPusher, World, dict[float, np.ndarray]]:
+    push = PushConfig(
+        link="link3",
+        start=0.0,
+        contact=1.5,
+        release=4.0,
+        end=5.0,
+        point=(0.0, 0.0, 0.07),
+        direction=(0.0, 1.0, 0.0),
+        depth=0.16,
+        hold_depth=hold_depth,
+    )
+    spec = PusherSpec("box", "box", (0.07, 0.07, 0.07), (Waypoint(0.0, PARK),), axis=(0, 0, 1))
+    pusher = LinkPusher(spec, PARK, [push])
+    world = World(load_description("lwr4p"), build_extra=pusher.build)
+    pusher.attach(world)
+    out = {}
+    for t in (0.0, 1.5, 2.0, 2.5, 3.9, 4.3, 5.5):
+        world.data.time = t
+        out[t] = pusher.target_at(world)[0]
+    return pusher, world, out
+
+
+@pytest.mark.parametrize("hold_depth", [None, 0.0, 0.05])
+def test_shove_then_hold(hold_depth: float | None) -> None:
+    pusher, world, tg = _targets(hold_depth)
+    T = world.link_pose("link3")
+    p = T[:3, :3] @ np.array([0.0, 0.0, 0.07]) + T[:3, 3]
+    d = np.array([0.0, 1.0, 0.0])
+    lead = pusher.extent(d)
+    assert lead == pytest.approx(0.07)  # the box's half-extent along the push
+    np.testing.assert_allclose(tg[0.0], PARK, atol=1e-12)  # leaves the parking place
+    np.testing.assert_allclose(tg[1.5], p - d * lead, atol=1e-9)  # its face at the link point
+    np.testing.assert_allclose(tg[2.0], p + d * (0.16 - lead), atol=1e-9)  # the shove
+    held = 0.16 if hold_depth is None else hold_depth
+    for t in (2.5, 3.9):  # held until release
+        np.testing.assert_allclose(tg[t], p + d * (held - lead), atol=1e-9)
+    assert (tg[4.3] - p) @ d < -lead - pusher.standoff  # withdrawn along the push, back past
+    np.testing.assert_allclose(tg[5.5], PARK, atol=1e-12)  # parked once the push is over
