@@ -59,6 +59,7 @@ def test_labels_are_right_away_from_edges(as_uint16: bool, backend: str) -> None
     assert np.all(lab[_core(rim, 1)] == Label.SHADOW)
     assert np.all(lab[_core(wall)] == Label.OBSTACLE)  # no background model yet
     assert np.all(lab[nodata] == Label.NO_DATA) and np.all(lab[far] == Label.OUT_OF_RANGE)
+    assert f.valid_count() == lab.size - nodata.sum() - far.sum()
     # d_f: the real depth on obstacles, max_depth elsewhere (the paper's rule)
     obst = lab == Label.OBSTACLE
     assert np.all(f.depth[~obst] == f.max_depth)
@@ -102,7 +103,9 @@ def test_numba_filter_equals_the_reference(seed: int) -> None:
     for r in (0, 1, 2):
         args = (dr, dv, ds, bg, 0.5, 4.5, 4.5, 0.03, 0.09, 0.04, r)
         found: list = []
-        a, b = K.robot_filter(*args), N.robot_filter(*args, found=found)
+        valid: list = []
+        a, b = K.robot_filter(*args), N.robot_filter(*args, found=found, valid=valid)
+        assert valid == [np.count_nonzero((a[1] != Label.NO_DATA) & (a[1] != Label.OUT_OF_RANGE))]
         np.testing.assert_array_equal(a[0], b[0])
         np.testing.assert_array_equal(a[1], b[1])
         # the box the filter reports is the obstacles' bounding box

@@ -387,22 +387,41 @@ def render_many(
 
 @_jit(parallel=True)
 def _label(
-    dr, dv, ds, bg, near, far, max_depth, surface_tol, rim_tol, bg_margin, df, labels, rlo, rhi, rb
+    dr,
+    dv,
+    ds,
+    bg,
+    near,
+    far,
+    max_depth,
+    surface_tol,
+    rim_tol,
+    bg_margin,
+    df,
+    labels,
+    rlo,
+    rhi,
+    rb,
+    nval,
 ):  # type: ignore[no-untyped-def]
     # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none);
-    # rb: (y0, y1, x0, x1) bounding the robot's pixels (dv is inf outside: not read there)
+    # rb: (y0, y1, x0, x1) bounding the robot's pixels (dv is inf outside: not read there);
+    # nval[y]: pixels of row y with data in range
     h, w = dr.shape
     md = np.float32(max_depth)
     for y in nb.prange(h):
         lo, hi = w, -1
         in_rows = rb[0] <= y <= rb[1]
+        n = 0
         for x in range(w):
             d = dr[y, x]
             lab = OBSTACLE
             if not d > 0:
                 lab = NO_DATA
+                n -= 1
             elif d < near or d > far:
                 lab = OUT_OF_RANGE
+                n -= 1
             elif in_rows and rb[2] <= x <= rb[3] and d >= dv[y, x]:
                 s = ds[y, x]
                 lim = s + surface_tol if math.isfinite(s) else dv[y, x] + rim_tol
@@ -417,6 +436,7 @@ def _label(
             else:
                 df[y, x] = md
         rlo[y], rhi[y] = lo, hi
+        nval[y] = w + n
 
 
 @_jit()
@@ -487,13 +507,16 @@ def robot_filter(
     open_radius: int,
     found: list[tuple[int, int, int, int]] | None = None,
     robot_box: tuple[int, int, int, int] | None = None,
+    valid: list[int] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The backend's ``robot_filter``; ``found``: a list that gets the bounding box
     ``(y0, y1, x0, x1)`` of the obstacle pixels of ``df`` (``y0 > y1``: none); ``robot_box``:
     rows and columns bounding every pixel of ``dv`` that is not inf, when known (see
-    :func:`render`): the virtual images are read only inside it."""
+    :func:`render`): the virtual images are read only inside it; ``valid``: a list that gets
+    the number of pixels with data in range (labelled neither NO_DATA nor OUT_OF_RANGE)."""
     h, w = dr.shape
     rb = np.array((0, h - 1, 0, w - 1) if robot_box is None else robot_box, np.int64)
+    nval = np.empty(h, np.int64)
     box = np.empty(4, np.int64)
     with _team():
         df = np.empty(dr.shape, np.float32)
@@ -516,6 +539,7 @@ def robot_filter(
             rlo,
             rhi,
             rb,
+            nval,
         )
         if open_radius > 0:
             _open(df, open_radius, max_depth, rlo, rhi, np.empty_like(df))
@@ -523,6 +547,8 @@ def robot_filter(
         _relabel(df, max_depth, labels, rlo, rhi, box)
     if found is not None:
         found.append((int(box[0]), int(box[1]), int(box[2]), int(box[3])))
+    if valid is not None:
+        valid.append(int(nval.sum()))
     return df, labels
 
 

@@ -133,6 +133,15 @@ class FilteredFrame:
         """Number of pixels with ``label``."""
         return int(np.count_nonzero(self.labels == label))
 
+    def valid_count(self) -> int:
+        """Pixels with depth data in the sensor's range (labelled neither NO_DATA nor
+        OUT_OF_RANGE). Counted once per frame (by the filter where its backend reports it)."""
+        n = self.__dict__.get("_valid_count")
+        if n is None:
+            n = int(np.count_nonzero(self.labels > Label.OUT_OF_RANGE))
+            object.__setattr__(self, "_valid_count", n)
+        return n
+
     def obstacle_box(self) -> tuple[int, int, int, int]:
         """``(y0, y1, x0, x1)``: rows and columns (inclusive) bounding the obstacle pixels,
         ``y0 > y1`` when there is none. Computed once per frame (a filtered frame's arrays are
@@ -224,9 +233,10 @@ class RobotFilter:
             )
         bg = bgm.depth if bgm is not None else _zeros_like(frame.depth)
         found: list[tuple[int, int, int, int]] = []
+        valid: list[int] = []
         extra: dict = {}
         if self.backend.name == "numba":  # reports the obstacles' box, skips the robot's
-            extra = {"found": found, "robot_box": virtual.box}
+            extra = {"found": found, "robot_box": virtual.box, "valid": valid}
         df, labels = self.backend.robot_filter(
             frame.depth,
             virtual.depth,
@@ -246,6 +256,8 @@ class RobotFilter:
         )
         if found:  # the backend knows the obstacles' bounding box: no scan for it later
             object.__setattr__(out, "_obstacle_box", found[0])
+        if valid:
+            object.__setattr__(out, "_valid_count", valid[0])
         return out
 
 

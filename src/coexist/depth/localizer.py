@@ -199,7 +199,6 @@ class ContactLocalizer:
         self.candidate = np.array([n in self.candidate_links for n in links], dtype=np.bool_)
         self._filtered: dict[str, FilteredFrame] = {}
         self.update_threads = None if update_threads is None else max(1, int(update_threads))
-        self._valid: dict[int, tuple[FilteredFrame, bool]] = {}
 
     # ----------------------------------------------------------------- frames
     @property
@@ -331,16 +330,6 @@ class ContactLocalizer:
         with _team(n):
             yield
 
-    def _any_valid(self, filtered: FilteredFrame) -> bool:
-        """Whether ``filtered`` has valid depth anywhere (cached per frame)."""
-        hit = self._valid.get(id(filtered))
-        if hit is None or hit[0] is not filtered:
-            if len(self._valid) > 16:
-                self._valid.clear()
-            hit = (filtered, bool(np.any(filtered.labels > 1)))  # not no-data/range
-            self._valid[id(filtered)] = hit
-        return hit[1]
-
     def _measure(
         self,
         q: np.ndarray,
@@ -359,7 +348,7 @@ class ContactLocalizer:
         for name in names:
             filtered = self._filtered[name]
             frame_times[name] = filtered.t
-            any_valid = any_valid or self._any_valid(filtered)
+            any_valid = any_valid or filtered.valid_count() > 0
             virtual = reuse.get(name)
             if virtual is None:
                 # only the part of the robot whose windows can reach the frame's obstacles
