@@ -403,16 +403,17 @@ def _label(
     rhi,
     rb,
     nval,
+    nobs,
 ):  # type: ignore[no-untyped-def]
     # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none);
     # rb: (y0, y1, x0, x1) bounding the robot's pixels (dv is inf outside: not read there);
-    # nval[y]: pixels of row y with data in range
+    # nval[y], nobs[y]: pixels of row y with data in range, labelled OBSTACLE
     h, w = dr.shape
     md = np.float32(max_depth)
     for y in nb.prange(h):
         lo, hi = w, -1
         in_rows = rb[0] <= y <= rb[1]
-        n = 0
+        n = no = 0
         for x in range(w):
             d = dr[y, x]
             lab = OBSTACLE
@@ -433,63 +434,67 @@ def _label(
                 df[y, x] = d
                 lo = min(lo, x)
                 hi = x
+                no += 1
             else:
                 df[y, x] = md
         rlo[y], rhi[y] = lo, hi
         nval[y] = w + n
+        nobs[y] = no
 
 
 @_jit()
-def _open(df, r, max_depth, rlo, rhi, tmp):  # type: ignore[no-untyped-def]
-    # grey opening of the obstacles in place: erosion (max filter) then dilation (min filter).
-    # Only pixels labelled OBSTACLE (columns rlo[y]..rhi[y] of row y) are below max_depth, so
-    # only they can stay below it after the erosion, and the opening only raises values: the
-    # work is confined to those ranges. Serial: the obstacle pixels are few.
+def _open_and_relabel(df, r, max_depth, labels, rlo, rhi, nobs, box):  # type: ignore[no-untyped-def]
+    # the grey opening of the obstacles in place (erosion: max filter, then dilation: min
+    # filter; r = 0: none), then the obstacle pixels it removed relabelled speckle; box: (y0,
+    # y1, x0, x1) of those kept. Only OBSTACLE pixels (nobs[y] of them, in columns
+    # rlo[y]..rhi[y] of row y) are below max_depth, and an opening never extends its input's
+    # support: the work is on a list of those pixels, gathered once. Serial: they are few.
     h, w = df.shape
     md = np.float32(max_depth)
-    for y in range(h):  # erosion into tmp (tmp is read only where written)
+    n = 0
+    for y in range(h):
+        n += nobs[y]
+    py = np.empty(n, np.int64)
+    px = np.empty(n, np.int64)
+    k = 0
+    for y in range(h):
+        if nobs[y] == 0:
+            continue
         for x in range(rlo[y], rhi[y] + 1):
+            if labels[y, x] == OBSTACLE:
+                py[k], px[k] = y, x
+                k += 1
+    if r > 0:
+        tmp = np.empty(n, np.float32)
+        for k in range(n):  # the erosion, the image's border replicated
+            y, x = py[k], px[k]
             m = df[y, x]
-            if m >= md:
-                tmp[y, x] = md
-                continue
             for dy in range(-r, r + 1):
                 yy = min(max(y + dy, 0), h - 1)
                 for dx in range(-r, r + 1):
-                    xx = min(max(x + dx, 0), w - 1)
-                    m = max(m, df[yy, xx])
-            tmp[y, x] = m
-    for y in range(h):  # every pixel at max_depth again ...
-        for x in range(rlo[y], rhi[y] + 1):
-            df[y, x] = md
-    for y in range(h):  # ... then the dilation, by scattering the eroded pixels
-        for x in range(rlo[y], rhi[y] + 1):
-            m = tmp[y, x]
+                    m = max(m, df[yy, min(max(x + dx, 0), w - 1)])
+            tmp[k] = m
+        for k in range(n):  # every obstacle pixel at max_depth again ...
+            df[py[k], px[k]] = md
+        for k in range(n):  # ... then the dilation, by scattering the eroded pixels
+            m = tmp[k]
             if m >= md:
                 continue
+            y, x = py[k], px[k]
             for yy in range(max(y - r, 0), min(y + r, h - 1) + 1):
                 for xx in range(max(x - r, 0), min(x + r, w - 1) + 1):
                     if m < df[yy, xx]:
                         df[yy, xx] = m
-
-
-@_jit()
-def _relabel(df, max_depth, labels, rlo, rhi, box):  # type: ignore[no-untyped-def]
-    # obstacle pixels the opening removed are speckle; box: (y0, y1, x0, x1) of those kept
-    h = df.shape[0]
-    md = np.float32(max_depth)
-    y0, y1, x0, x1 = h, -1, df.shape[1], -1
-    for y in range(h):
-        for x in range(rlo[y], rhi[y] + 1):
-            if labels[y, x] != OBSTACLE:
-                continue
-            if df[y, x] >= md:
-                labels[y, x] = SPECKLE
-            else:
-                y0 = min(y0, y)
-                y1 = y
-                x0 = min(x0, x)
-                x1 = max(x1, x)
+    y0, y1, x0, x1 = h, -1, w, -1
+    for k in range(n):
+        y, x = py[k], px[k]
+        if df[y, x] >= md:
+            labels[y, x] = SPECKLE
+        else:
+            y0 = min(y0, y)
+            y1 = max(y1, y)
+            x0 = min(x0, x)
+            x1 = max(x1, x)
     box[0], box[1], box[2], box[3] = y0, y1, x0, x1
 
 
@@ -517,6 +522,7 @@ def robot_filter(
     h, w = dr.shape
     rb = np.array((0, h - 1, 0, w - 1) if robot_box is None else robot_box, np.int64)
     nval = np.empty(h, np.int64)
+    nobs = np.empty(h, np.int64)
     box = np.empty(4, np.int64)
     with _team():
         df = np.empty(dr.shape, np.float32)
@@ -540,11 +546,9 @@ def robot_filter(
             rhi,
             rb,
             nval,
+            nobs,
         )
-        if open_radius > 0:
-            _open(df, open_radius, max_depth, rlo, rhi, np.empty_like(df))
-        # (the opening left every OBSTACLE pixel it did not remove below max_depth)
-        _relabel(df, max_depth, labels, rlo, rhi, box)
+        _open_and_relabel(df, open_radius, max_depth, labels, rlo, rhi, nobs, box)
     if found is not None:
         found.append((int(box[0]), int(box[1]), int(box[2]), int(box[3])))
     if valid is not None:
