@@ -173,6 +173,14 @@ def test_refinement_starts_from_every_near_candidate():
     direct = refiner.refine(q, r, near, "link5")
     assert ref2 is not None and direct is not None
     np.testing.assert_allclose(ref2.position, direct.position)
+    # the same contact on link 3 a tick ago, and leaving link 3 made dear: it stays there
+    sticky = ContactRefiner(model, residual_std_nm=0.08, switch_cost=1e4)
+    ref3, _ = refine_from_candidates(sticky, q, r, [far, near], ["link3", "link5"], 0)
+    assert ref3 is not None and ref3.link == "link5"
+    kept, _ = refine_from_candidates(
+        sticky, q, r, [far, near], ["link3", "link5"], 0, stay_on="link3"
+    )
+    assert kept is not None and kept.link == "link3"
 
 
 def test_per_joint_residual_noise_of_the_wrong_length_names_the_key():

@@ -63,6 +63,10 @@ def test_builtin_paper_scenario_has_the_papers_events():
             r"localization.refine_residual_scale: must be > 0",
         ),
         ({"localization": {"cell": -0.01}}, r"localization.cell: must be >= 0 \[m\]"),
+        (
+            {"localization": {"refine_switch_cost": -1}},
+            r"localization.refine_switch_cost: must be a finite number >= 0",
+        ),
         ({"localization": {"cell": 0.1}}, r"localization.cell: .* small against the padding"),
     ],
 )

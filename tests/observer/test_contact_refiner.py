@@ -63,6 +63,26 @@ def test_the_cameras_link_breaks_ties(refiner):
         assert ref is not None and ref.link == link
 
 
+def test_staying_on_the_contacts_link(refiner):
+    # two priors, one per link, where links 5 and 6 explain the residual alike (no residual):
+    # the cheaper wins; told the contact was on the other link, the switch cost keeps it there
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link6", np.random.default_rng(2))
+    sticky = ContactRefiner(model, switch_cost=50.0)
+    priors = [sp.position, sp.position + 0.03 * sp.normal]  # the link-5 one farther off
+    free = sticky.refine_any(Q, np.zeros(model.n), priors, ["link6", "link5"])
+    assert free is not None and free.link == "link6"
+    stay = sticky.refine_any(Q, np.zeros(model.n), priors, ["link6", "link5"], stay_on="link5")
+    assert stay is not None and stay.link == "link5" and stay.cost > free.cost
+    # with no switch cost (the default), where it was changes nothing
+    same = refiner.refine_any(Q, np.zeros(model.n), priors, ["link6", "link5"], stay_on="link5")
+    assert same is not None and same.link == "link6" and same.cost == pytest.approx(free.cost)
+    with pytest.raises(UnknownNameError, match="link to stay on"):
+        sticky.refine_any(Q, np.zeros(model.n), priors, ["link6", "link5"], stay_on="link9")
+    with pytest.raises(InputError, match="switch_cost"):
+        ContactRefiner(model, switch_cost=-1.0)
+
+
 def test_no_residual_keeps_the_prior_on_the_surface(lwr, refiner):
     model = refiner.robot
     sp = sample_surface_point(model, Q, "link4", np.random.default_rng(1))

@@ -386,28 +386,13 @@ def render_many(
 
 
 @_jit(parallel=True)
-def _label(
-    dr,
-    dv,
-    ds,
-    bg,
-    near,
-    far,
-    max_depth,
-    surface_tol,
-    rim_tol,
-    bg_margin,
-    df,
-    labels,
-    rlo,
-    rhi,
-    rb,
-    nval,
-    nobs,
-):  # type: ignore[no-untyped-def]
-    # rlo[y], rhi[y]: first and last column of row y labelled OBSTACLE (rlo > rhi: none);
-    # rb: (y0, y1, x0, x1) bounding the robot's pixels (dv is inf outside: not read there);
-    # nval[y], nobs[y]: pixels of row y with data in range, labelled OBSTACLE
+def _label(dr, dv, ds, bg, tol, df, labels, rows, rb):  # type: ignore[no-untyped-def]
+    # tol: (near, far, max_depth, surface_tol, rim_tol, bg_margin) [m]; rows[0, y], rows[1, y]:
+    # first and last column of row y labelled OBSTACLE (first > last: none); rows[2, y],
+    # rows[3, y]: pixels of row y with data in range, labelled OBSTACLE; rb: (y0, y1, x0, x1)
+    # bounding the robot's pixels (dv is inf outside: not read there)
+    near, far, max_depth = tol[0], tol[1], tol[2]
+    surface_tol, rim_tol, bg_margin = tol[3], tol[4], tol[5]
     h, w = dr.shape
     md = np.float32(max_depth)
     for y in nb.prange(h):
@@ -437,19 +422,18 @@ def _label(
                 no += 1
             else:
                 df[y, x] = md
-        rlo[y], rhi[y] = lo, hi
-        nval[y] = w + n
-        nobs[y] = no
+        rows[0, y], rows[1, y], rows[2, y], rows[3, y] = lo, hi, w + n, no
 
 
 @_jit()
-def _open_and_relabel(df, r, max_depth, labels, rlo, rhi, nobs, box):  # type: ignore[no-untyped-def]
+def _open_and_relabel(df, r, max_depth, labels, rows, box):  # type: ignore[no-untyped-def]
     # the grey opening of the obstacles in place (erosion: max filter, then dilation: min
     # filter; r = 0: none), then the obstacle pixels it removed relabelled speckle; box: (y0,
-    # y1, x0, x1) of those kept. Only OBSTACLE pixels (nobs[y] of them, in columns
-    # rlo[y]..rhi[y] of row y) are below max_depth, and an opening never extends its input's
-    # support: the work is on a list of those pixels, gathered once. Serial: they are few.
+    # y1, x0, x1) of those kept. Only OBSTACLE pixels (rows[3, y] of them, in columns
+    # rows[0, y]..rows[1, y] of row y) are below max_depth, and an opening never extends its
+    # input's support: the work is on a list of those pixels, gathered once. Serial: few.
     h, w = df.shape
+    rlo, rhi, nobs = rows[0], rows[1], rows[3]
     md = np.float32(max_depth)
     n = 0
     for y in range(h):
@@ -521,38 +505,18 @@ def robot_filter(
     the number of pixels with data in range (labelled neither NO_DATA nor OUT_OF_RANGE)."""
     h, w = dr.shape
     rb = np.array((0, h - 1, 0, w - 1) if robot_box is None else robot_box, np.int64)
-    nval = np.empty(h, np.int64)
-    nobs = np.empty(h, np.int64)
     box = np.empty(4, np.int64)
     with _team():
         df = np.empty(dr.shape, np.float32)
         labels = np.empty(dr.shape, np.uint8)
-        rlo = np.empty(h, np.int64)
-        rhi = np.empty(h, np.int64)
-        _label(
-            dr,
-            dv,
-            ds,
-            bg,
-            near,
-            far,
-            max_depth,
-            surface_tol,
-            rim_tol,
-            bg_margin,
-            df,
-            labels,
-            rlo,
-            rhi,
-            rb,
-            nval,
-            nobs,
-        )
-        _open_and_relabel(df, open_radius, max_depth, labels, rlo, rhi, nobs, box)
+        rows = np.empty((4, h), np.int64)
+        tol = np.array([near, far, max_depth, surface_tol, rim_tol, bg_margin], np.float64)
+        _label(dr, dv, ds, bg, tol, df, labels, rows, rb)
+        _open_and_relabel(df, open_radius, max_depth, labels, rows, box)
     if found is not None:
         found.append((int(box[0]), int(box[1]), int(box[2]), int(box[3])))
     if valid is not None:
-        valid.append(int(nval.sum()))
+        valid.append(int(rows[2].sum()))
     return df, labels
 
 

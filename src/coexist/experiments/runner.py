@@ -75,6 +75,7 @@ def refine_from_candidates(
     links: Sequence[str],
     chosen: int,
     max_priors: int = REFINE_PRIORS,
+    stay_on: str | None = None,
 ) -> tuple[Refinement | None, float]:
     """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
     camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
@@ -83,10 +84,12 @@ def refine_from_candidates(
     the one that isolates the residual, ``chosen``, and the nearest others, up to
     ``max_priors``); the cheapest refinement wins. None when no candidate has a surface near
     it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
-    3.3 cm in ``lwr4p_front``, the same within a point elsewhere.)"""
+    3.3 cm in ``lwr4p_front``, the same within a point elsewhere.) ``stay_on``: the link of the
+    same contact at the previous refinement (leaving it costs the refiner's ``switch_cost``)."""
     others = [i for i in range(len(points)) if i != chosen]
     order = [chosen, *others[: max_priors - 1]]
-    ref = refiner.refine_any(q, r, [points[i] for i in order], [links[i] for i in order])
+    pts, lks = [points[i] for i in order], [links[i] for i in order]
+    ref = refiner.refine_any(q, r, pts, lks, stay_on)
     return ref, 0.0 if ref is None else ref.seconds
 
 
@@ -278,6 +281,7 @@ def make_refiner(
         "prior_std_m": lc.refine_prior_std,
         "radius": lc.refine_radius,
         "lever_tol_m": FORCE_LEVER_TOL_M,
+        "switch_cost": lc.refine_switch_cost,
     }
     kwargs.update(overrides)
     return ContactRefiner(model, **kwargs)
@@ -372,6 +376,7 @@ def run_scenario(
         last_points: tuple[Any, ...] = ()
         last_point_t: float | None = None
         last_local: list[np.ndarray] = []
+        stay_link: str | None = None  # the refined link of the contact going on
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -385,6 +390,8 @@ def run_scenario(
                 localizer.set_filtered(filtered)
             r = obs.step(s.q, s.dq, s.tau, dt)
             d = det.step(r, dt)
+            if not d.detected:
+                stay_link = None  # that contact is over
             loc = None
             if s.t + 1e-9 >= next_loc and localizer.filtered_frames:
                 next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
@@ -423,11 +430,14 @@ def run_scenario(
                     # beyond the paper: the surface point near the camera's candidates that
                     # best explains the residual (a touch the one camera cannot see)
                     links_now = [p.link for p in last_points]
-                    ref, spent = refine_from_candidates(refiner, s.q, r, now, links_now, iso.chosen)
+                    ref, spent = refine_from_candidates(
+                        refiner, s.q, r, now, links_now, iso.chosen, stay_on=stay_link
+                    )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3
                     if ref is not None:
                         c_link, c_pos, est = ref.link, ref.position, ref.estimate
+                        stay_link = ref.link
                         if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
                             # the residual alone pins the point down: it is a fresh one,
                             # even while the camera sees nothing near the arm

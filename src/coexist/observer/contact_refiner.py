@@ -143,6 +143,10 @@ class ContactRefiner:
         other_link_cost: added to the cost of points on another link than the prior's [-]:
             where two links explain the residual alike (a force through a joint's axis moves
             it not, so the links on both sides of it fit), the camera's link decides.
+        switch_cost: added to the cost of points on another link than ``stay_on`` when
+            :meth:`refine_any` is given one (the link of the same touch a moment ago) [-]: a
+            touch does not jump between links from one tick to the next, so leaving its link
+            takes that much more evidence.
         seed: seed of the surface sampling (the samples are fixed at construction).
 
     Raises:
@@ -161,6 +165,7 @@ class ContactRefiner:
         min_push_cos: float = -0.2,
         lever_tol_m: float = 0.02,
         other_link_cost: float = 4.0,
+        switch_cost: float = 0.0,
         seed: int = 0,
     ) -> None:
         sigma = np.asarray(residual_std_nm, dtype=float)
@@ -179,8 +184,9 @@ class ContactRefiner:
         ):
             if not (math.isfinite(value) and value > 0):
                 raise InputError(f"{name} must be a positive finite number, got {value}")
-        if not (math.isfinite(other_link_cost) and other_link_cost >= 0):
-            raise InputError(f"other_link_cost must be >= 0, got {other_link_cost}")
+        for name, value in (("other_link_cost", other_link_cost), ("switch_cost", switch_cost)):
+            if not (math.isfinite(value) and value >= 0):
+                raise InputError(f"{name} must be a finite number >= 0, got {value}")
         if not -1.0 <= min_push_cos <= 1.0:
             raise InputError(f"min_push_cos must be in [-1, 1], got {min_push_cos}")
         self.robot = robot
@@ -205,6 +211,7 @@ class ContactRefiner:
         # the regularisation lever_tol_m^2 of the normal matrix, in the weighted units
         self._eps_w = self.lever_tol_m**2 * float(np.mean(self._w**2))
         self.other_link_cost = float(other_link_cost)
+        self.switch_cost = float(switch_cost)
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
         self._fine: dict[str, _Surface] = {}
@@ -242,10 +249,13 @@ class ContactRefiner:
         r: np.ndarray,
         priors: Sequence[np.ndarray],
         links: Sequence[str | None],
+        stay_on: str | None = None,
     ) -> Refinement | None:
         """The cheapest of the refinements from several priors (e.g. the camera's candidates,
         each a prior of its own, with the link it put each on): each is searched as
-        :meth:`refine` searches one, and only the winner's force is estimated.
+        :meth:`refine` searches one, and only the winner's force is estimated. ``stay_on``:
+        the link the same contact was on a moment ago (points on other links pay
+        ``switch_cost``); None: no such link.
 
         Returns:
             The refinement (its ``prior_offset_m`` from its own prior, its ``seconds`` the
@@ -259,6 +269,8 @@ class ContactRefiner:
         r = np.asarray(r, dtype=float)
         if r.shape != (self.robot.n,) or not np.all(np.isfinite(r)):
             raise InputError(f"residual must be {self.robot.n} finite values [Nm], got {r}")
+        if stay_on is not None and stay_on not in self._coarse:
+            raise UnknownNameError("link to stay on", stay_on, self.links)
         if len(priors) != len(links):
             raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
@@ -269,12 +281,12 @@ class ContactRefiner:
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
             if link is not None and link not in self._coarse:
                 raise UnknownNameError("candidate link", link, self.links)
-            coarse = self._search(q, r, prior, link, self._coarse, None)
+            coarse = self._search(q, r, prior, link, self._coarse, None, stay_on)
             if coarse is None:
                 continue
             # the fine samples around the coarse best, on its link
             reach = (coarse[1], coarse[2], 1.5 * self.spacing)
-            fine = self._search(q, r, prior, link, self._fine, reach)
+            fine = self._search(q, r, prior, link, self._fine, reach, stay_on)
             found = fine if fine is not None and fine[0] <= coarse[0] else coarse
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
@@ -302,6 +314,7 @@ class ContactRefiner:
         prior_link: str | None,
         surfaces: dict[str, _Surface],
         around: tuple[str, np.ndarray, float] | None,
+        stay_on: str | None = None,
     ) -> tuple[float, str, np.ndarray, np.ndarray] | None:
         """(cost, link, point, normal) of the cheapest admissible sample, None if none:
         within ``radius`` of the prior, or within ``around = (link, centre, reach)``."""
@@ -316,6 +329,8 @@ class ContactRefiner:
             R, o = T[:3, :3], T[:3, 3]
             s = surfaces[link]
             extra = self.other_link_cost if prior_link is not None and link != prior_link else 0.0
+            if stay_on is not None and link != stay_on:
+                extra += self.switch_cost
             if fast is not None:  # the same search, one compiled pass over the samples
                 J6 = self.robot.link_jacobian(q, link)
                 c, k = fast.search_link(

@@ -14,6 +14,7 @@ to ``max_force_end``). The link point is taken on the moving robot when the push
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 import types
 import typing
@@ -189,6 +190,8 @@ class LocalizationConfig:
     # run's residual spread (RMS over the joints) times refine_residual_scale
     refine_residual_std: float | tuple[float, ...] | None = None
     refine_residual_scale: float = 2.0  # [-]
+    # what leaving the link of the same contact a tick ago costs the refinement [-]
+    refine_switch_cost: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -283,6 +286,14 @@ def _validate(sc: Scenario) -> None:
     for key in ("refine_prior_std", "refine_radius"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
+    if not (
+        math.isfinite(sc.localization.refine_switch_cost)
+        and sc.localization.refine_switch_cost >= 0
+    ):
+        raise ConfigError(
+            f"localization.refine_switch_cost: must be a finite number >= 0, got "
+            f"{sc.localization.refine_switch_cost}"
+        )
     if not 0 <= sc.localization.cell < sc.localization.padding + 0.02:
         raise ConfigError(
             f"localization.cell: must be >= 0 [m] (0: the full meshes) and small against the "
