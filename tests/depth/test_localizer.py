@@ -47,6 +47,9 @@ class Scene:
         self.background = self.kinect.background()  # hand far away, robot hidden
         self.loc = ContactLocalizer(self.world.robot, rho=rho)
         self.loc.filter_.set_background(self.background)
+        # the ground truth's visibility checks see the real (full, unpadded) meshes: the
+        # placements do not depend on how the localizer simplifies its own
+        self.truth = VirtualRenderer(self.world.robot, padding=0.0, cell=0.0)
         self.meshes = {g.link: g.mesh.transformed(g.placement) for g in self.desc.geometry}
         self.normals = {k: face_normals(m) for k, m in self.meshes.items()}
         self.rng = np.random.default_rng(0)
@@ -72,8 +75,8 @@ class Scene:
         w, cam, rng = self.world, self.cam, self.rng
         T = w.robot.link_pose(q, link)
         m = self.meshes[link]
-        img = self.loc.renderer.render(q, cam)
-        k = self.loc.renderer.link_index[link]
+        img = self.truth.render(q, cam)
+        k = self.truth.link_index[link]
         for _ in range(60):
             f = rng.integers(len(m.faces))
             a, b = rng.random(2)
@@ -163,8 +166,9 @@ def _results(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
-    # measured here: median 0.9 cm, p95 5.1 cm, link right 85 % (100 configurations; with the
-    # previous draw layout of the Kinect noise, another realisation: p95 3.8 cm, 90 %)
+    # measured here: median 1.0 cm, p95 4.4 cm, link right 95 % (100 configurations; six
+    # more draws of 100 with other seeds: median 0.8-1.1 cm, p95 3.4-4.7 cm, link right
+    # 93-99 %, 94.9 % over all 700)
     errors, right = _results(scene)
     assert np.median(errors) <= 0.02
     assert np.percentile(errors, 90) <= 0.08
@@ -172,11 +176,12 @@ def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bars not met yet: p95 5.1 cm > 4 cm, link right 85 % < 95 % (six more "
-    "draws of 100 with other seeds: 91-95 %, p95 2.8-4.9 cm; 92 % over all 700); the misses "
-    "are hands on the flange (link 7) or on a link within a centimetre of its neighbour, "
-    "whose padding hides the touched link from the camera behind the robot: the touched "
-    "link is then among the candidates (in all but 3 of the 700) but ranked second",
+    reason="issue 4 bars not met in every draw: here p95 4.4 cm > 4 cm with link right 95 %; "
+    "six more draws of 100 with other seeds: p95 3.4-4.7 cm (4 of 6 within 4 cm), link right "
+    "93-99 % (94.9 % over all 700). The misses are hands on the flange (link 7) or on a link "
+    "within a centimetre of its neighbour, whose padding hides the touched link from the "
+    "camera: both links' candidates are then at depth-space distance 0 and the touched one "
+    "is ranked second",
     strict=False,
 )
 def test_contact_point_meets_the_issue_bars(scene: Scene) -> None:
@@ -220,15 +225,17 @@ _DIST: dict[str, np.ndarray] = {}
 
 
 def test_distance_against_mujoco_geom_distance() -> None:
-    # measured here: 90 % within 2 cm (27 of 30); the misses are under-estimates
+    # measured here: 87 % within 2 cm (26 of 30); the misses are under-estimates
     err = np.abs(_distance_errors())
     assert np.median(err) <= 0.01
     assert np.mean(err <= 0.02) >= 0.7
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bar not met yet: 10 % of separations are off by > 2 cm, nearly all "
-    "under-estimates where the hand is in front of the padding's rim (occlusion rule)",
+    reason="issue 4 bar not met yet: 4 of 30 separations are off by > 2 cm, nearly all "
+    "under-estimates where the hand is nearer the camera than the robot pixel beside it: "
+    "the paper's occlusion rule then lets it reach back to the robot's depth (by design, "
+    "on the safe side)",
     strict=False,
 )
 def test_distance_meets_the_issue_bar() -> None:

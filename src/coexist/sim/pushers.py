@@ -10,6 +10,7 @@ arise from the interaction, like a person's push, not from a script.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -210,7 +211,7 @@ class Pusher:
         x = self._origin + d.qpos[self._qadr]
         v = d.qvel[self._dofs]
         f = self.spec.stiffness * (target - x)
-        norm = float(np.linalg.norm(f))
+        norm = math.sqrt(f.dot(f))  # (np.linalg.norm's arithmetic, without its overhead)
         if norm > fmax:
             f *= fmax / norm
             if not self._touching(world):
@@ -260,6 +261,14 @@ class LinkPusher(Pusher):
         self.park = np.asarray(park, dtype=float)
         self.pushes = list(pushes)
         self._anchor: dict[int, np.ndarray] = {}
+        # per push, what does not change while it runs (the callback runs at 1 kHz):
+        # (start, end, unit direction, the pusher's extent along it)
+        self._fixed: list[tuple[float, float, np.ndarray, float]] = []
+        for push in self.pushes:
+            end = push.end if push.end is not None else push.release + 1.0
+            d = np.asarray(push.direction, dtype=float)
+            d /= np.linalg.norm(d)
+            self._fixed.append((push.start, end, d, self.extent(d)))
 
     def extent(self, d: np.ndarray) -> float:
         """Distance from the pusher's centre to its surface along unit direction ``d`` [m]."""
@@ -283,16 +292,13 @@ class LinkPusher(Pusher):
     def target_at(self, world: World) -> tuple[np.ndarray, float]:
         t = float(world.data.time)
         for i, push in enumerate(self.pushes):
-            end = push.end if push.end is not None else push.release + 1.0
-            if not push.start <= t < end:
+            start, end, d, lead = self._fixed[i]
+            if not start <= t < end:
                 continue
             if i not in self._anchor or push.follow:
                 self._anchor[i] = self._link_point(world, push)
             p = self._anchor[i]
-            d = np.asarray(push.direction, dtype=float)
-            d /= np.linalg.norm(d)
             # targets are for the pusher's leading surface: its centre trails by its extent
-            lead = self.extent(d)
             pre = p - d * (self.standoff + lead)
             deep = p + d * (push.depth - lead)
             p = p - d * lead
