@@ -64,6 +64,10 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ),
         ({"localization": {"cell": -0.01}}, r"localization.cell: must be >= 0 \[m\]"),
         (
+            {"localization": {"refine_track_std": -0.01}},
+            r"localization.refine_track_std: must be a finite length >= 0",
+        ),
+        (
             {"localization": {"refine_switch_cost": -1}},
             r"localization.refine_switch_cost: must be a finite number >= 0",
         ),

@@ -83,6 +83,29 @@ def test_staying_on_the_contacts_link(refiner):
         ContactRefiner(model, switch_cost=-1.0)
 
 
+def test_tracking_the_contacts_point(refiner):
+    # no residual: the prior decides alone; a contact point a tick ago pulls the refinement
+    # towards it, the more the smaller track_std_m
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link4", np.random.default_rng(1))
+    prior = sp.position + 0.01 * sp.normal
+    prev = sp.position + 0.06 * np.cross(sp.normal, [0.0, 0.0, 1.0])  # 6 cm along the surface
+    free = refiner.refine(Q, np.zeros(model.n), prior)
+    assert free is not None
+    gaps = []
+    for std in (0.2, 0.05, 0.02):
+        tr = ContactRefiner(model, track_std_m=std)
+        ref = tr.refine_any(Q, np.zeros(model.n), [prior], [None], previous=prev)
+        assert ref is not None
+        gaps.append(float(np.linalg.norm(ref.position - prev)))
+    assert gaps[0] > gaps[1] > gaps[2]
+    assert gaps[0] <= np.linalg.norm(free.position - prev) + 1e-9
+    with pytest.raises(InputError, match="previous point"):
+        tr.refine_any(Q, np.zeros(model.n), [prior], [None], previous=np.full(3, np.nan))
+    with pytest.raises(InputError, match="track_std_m"):
+        ContactRefiner(model, track_std_m=-0.1)
+
+
 def test_no_residual_keeps_the_prior_on_the_surface(lwr, refiner):
     model = refiner.robot
     sp = sample_surface_point(model, Q, "link4", np.random.default_rng(1))
@@ -188,6 +211,7 @@ def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
     model = refiner.robot
     rng = np.random.default_rng(11)
     weighted = ContactRefiner(model, residual_std_nm=[0.1, 0.12, 0.05, 0.05, 0.03, 0.03, 0.03])
+    tracking = ContactRefiner(model, track_std_m=0.03, switch_cost=2.0)
     cases = []
     for link in ("link3", "link4", "link5", "link6", "link7"):
         sp = sample_surface_point(model, Q, link, rng)
@@ -195,9 +219,18 @@ def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
         r = model.contact_jacobian(Q, link, sp.position).T @ F + rng.normal(0, 0.05, 7)
         prior = sp.position + rng.normal(0, 0.04, 3)
         cases.append((r, prior, link))
-    fast = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
+
+    def three(r, p, ln):  # type: ignore[no-untyped-def]
+        prev = p + np.array([0.03, -0.02, 0.01])  # where the contact was a tick ago
+        return (
+            refiner.refine(Q, r, p, ln),
+            weighted.refine(Q, r, p),
+            tracking.refine_any(Q, r, [p], [ln], stay_on="link5", previous=prev),
+        )
+
+    fast = [three(r, p, ln) for r, p, ln in cases]
     monkeypatch.setattr(cr, "_fast_kernels", lambda: None)
-    slow = [(refiner.refine(Q, r, p, ln), weighted.refine(Q, r, p)) for r, p, ln in cases]
+    slow = [three(r, p, ln) for r, p, ln in cases]
     assert cr._fast_kernels() is None
     for pair_fast, pair_slow in zip(fast, slow, strict=True):
         for a, b in zip(pair_fast, pair_slow, strict=True):

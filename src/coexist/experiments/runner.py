@@ -76,6 +76,7 @@ def refine_from_candidates(
     chosen: int,
     max_priors: int = REFINE_PRIORS,
     stay_on: str | None = None,
+    previous: np.ndarray | None = None,
 ) -> tuple[Refinement | None, float]:
     """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
     camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
@@ -85,11 +86,12 @@ def refine_from_candidates(
     ``max_priors``); the cheapest refinement wins. None when no candidate has a surface near
     it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
     3.3 cm in ``lwr4p_front``, the same within a point elsewhere.) ``stay_on``: the link of the
-    same contact at the previous refinement (leaving it costs the refiner's ``switch_cost``)."""
+    same contact at the previous refinement (leaving it costs the refiner's ``switch_cost``);
+    ``previous``: that refinement's point carried to ``q`` (the refiner's ``track_std_m``)."""
     others = [i for i in range(len(points)) if i != chosen]
     order = [chosen, *others[: max_priors - 1]]
     pts, lks = [points[i] for i in order], [links[i] for i in order]
-    ref = refiner.refine_any(q, r, pts, lks, stay_on)
+    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous)
     return ref, 0.0 if ref is None else ref.seconds
 
 
@@ -282,6 +284,7 @@ def make_refiner(
         "radius": lc.refine_radius,
         "lever_tol_m": FORCE_LEVER_TOL_M,
         "switch_cost": lc.refine_switch_cost,
+        "track_std_m": lc.refine_track_std,
     }
     kwargs.update(overrides)
     return ContactRefiner(model, **kwargs)
@@ -376,7 +379,8 @@ def run_scenario(
         last_points: tuple[Any, ...] = ()
         last_point_t: float | None = None
         last_local: list[np.ndarray] = []
-        stay_link: str | None = None  # the refined link of the contact going on
+        stay_link: str | None = None  # the refined link of the contact going on ...
+        stay_local = np.zeros(3)  # ... and its point there, in that link's frame [m]
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -430,14 +434,25 @@ def run_scenario(
                     # beyond the paper: the surface point near the camera's candidates that
                     # best explains the residual (a touch the one camera cannot see)
                     links_now = [p.link for p in last_points]
+                    prev = None
+                    if stay_link is not None:  # the material point, where it is now
+                        prev = _to_world(model, s.q, stay_link, stay_local)
                     ref, spent = refine_from_candidates(
-                        refiner, s.q, r, now, links_now, iso.chosen, stay_on=stay_link
+                        refiner,
+                        s.q,
+                        r,
+                        now,
+                        links_now,
+                        iso.chosen,
+                        stay_on=stay_link,
+                        previous=prev,
                     )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3
                     if ref is not None:
                         c_link, c_pos, est = ref.link, ref.position, ref.estimate
                         stay_link = ref.link
+                        stay_local = _to_link(model, s.q, ref.link, ref.position)
                         if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
                             # the residual alone pins the point down: it is a fresh one,
                             # even while the camera sees nothing near the arm

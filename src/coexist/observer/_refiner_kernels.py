@@ -34,6 +34,8 @@ def search_link(  # type: ignore[no-untyped-def]
     inv_sd2,  # 1 / sigma_d^2 [1/m^2]
     min_push_cos,
     extra,  # cost added to every sample (another link than the camera's)
+    prev,  # (3,) the same contact's point a tick ago, world [m]
+    inv_st2,  # 1 / sigma_t^2 [1/m^2] (0: no such term)
 ):
     """(cost, index) of the cheapest admissible sample inside the ball; index -1: none."""
     n = r.shape[0]
@@ -86,6 +88,9 @@ def search_link(  # type: ignore[no-untyped-def]
             continue
         qx, qy, qz = px - prior[0], py - prior[1], pz - prior[2]
         cost = un2 + (qx * qx + qy * qy + qz * qz) * inv_sd2 + extra
+        if inv_st2 > 0:
+            tx, ty, tz = px - prev[0], py - prev[1], pz - prev[2]
+            cost += (tx * tx + ty * ty + tz * tz) * inv_st2
         if cost < best:
             best = cost
             best_k = k

@@ -24,6 +24,10 @@ light touch, or a link whose ``J_c^T`` loses rank along the surface, e.g. the LW
 along its axis) the prior decides; where the image is wrong by a link diameter, the residual
 does.
 
+Two optional terms carry a contact from one tick to the next (both off by default): points on
+another link than the same contact's a tick ago pay ``switch_cost``, and
+``|x - x_prev|^2 / track_std_m^2`` pulls the point towards where that contact was.
+
 The surfaces are sampled once (area-uniform, fixed seed, ``spacing`` apart); a coarse pass over
 those samples is followed by a fine pass (``spacing / 4``) around the coarse best.
 """
@@ -147,6 +151,10 @@ class ContactRefiner:
             :meth:`refine_any` is given one (the link of the same touch a moment ago) [-]: a
             touch does not jump between links from one tick to the next, so leaving its link
             takes that much more evidence.
+        track_std_m: how far the same contact's point may move from one refinement to the
+            next [m] (0: no such term): with :meth:`refine_any`'s ``previous``, the cost gains
+            ``|x - previous|^2 / track_std_m^2``, a random-walk prior on the touch point: a
+            touch slides, it does not jump to the other side of a joint.
         seed: seed of the surface sampling (the samples are fixed at construction).
 
     Raises:
@@ -166,6 +174,7 @@ class ContactRefiner:
         lever_tol_m: float = 0.02,
         other_link_cost: float = 4.0,
         switch_cost: float = 0.0,
+        track_std_m: float = 0.0,
         seed: int = 0,
     ) -> None:
         sigma = np.asarray(residual_std_nm, dtype=float)
@@ -184,7 +193,11 @@ class ContactRefiner:
         ):
             if not (math.isfinite(value) and value > 0):
                 raise InputError(f"{name} must be a positive finite number, got {value}")
-        for name, value in (("other_link_cost", other_link_cost), ("switch_cost", switch_cost)):
+        for name, value in (
+            ("other_link_cost", other_link_cost),
+            ("switch_cost", switch_cost),
+            ("track_std_m", track_std_m),
+        ):
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be a finite number >= 0, got {value}")
         if not -1.0 <= min_push_cos <= 1.0:
@@ -212,6 +225,8 @@ class ContactRefiner:
         self._eps_w = self.lever_tol_m**2 * float(np.mean(self._w**2))
         self.other_link_cost = float(other_link_cost)
         self.switch_cost = float(switch_cost)
+        self.track_std_m = float(track_std_m)
+        self._inv_st2 = 1.0 / self.track_std_m**2 if self.track_std_m > 0 else 0.0
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
         self._fine: dict[str, _Surface] = {}
@@ -250,12 +265,15 @@ class ContactRefiner:
         priors: Sequence[np.ndarray],
         links: Sequence[str | None],
         stay_on: str | None = None,
+        previous: np.ndarray | None = None,
     ) -> Refinement | None:
         """The cheapest of the refinements from several priors (e.g. the camera's candidates,
         each a prior of its own, with the link it put each on): each is searched as
         :meth:`refine` searches one, and only the winner's force is estimated. ``stay_on``:
         the link the same contact was on a moment ago (points on other links pay
-        ``switch_cost``); None: no such link.
+        ``switch_cost``); None: no such link. ``previous``: (3,) that contact's refined point a
+        moment ago, carried with its link to ``q`` (world [m]; the ``track_std_m`` term);
+        None: none.
 
         Returns:
             The refinement (its ``prior_offset_m`` from its own prior, its ``seconds`` the
@@ -271,6 +289,12 @@ class ContactRefiner:
             raise InputError(f"residual must be {self.robot.n} finite values [Nm], got {r}")
         if stay_on is not None and stay_on not in self._coarse:
             raise UnknownNameError("link to stay on", stay_on, self.links)
+        prev = np.zeros(3)
+        if previous is not None:
+            prev = np.asarray(previous, dtype=float)
+            if prev.shape != (3,) or not np.all(np.isfinite(prev)):
+                raise InputError(f"previous point must be 3 finite coordinates [m], got {prev}")
+        track = (prev, self._inv_st2 if previous is not None else 0.0)
         if len(priors) != len(links):
             raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
@@ -281,12 +305,12 @@ class ContactRefiner:
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
             if link is not None and link not in self._coarse:
                 raise UnknownNameError("candidate link", link, self.links)
-            coarse = self._search(q, r, prior, link, self._coarse, None, stay_on)
+            coarse = self._search(q, r, prior, link, self._coarse, None, stay_on, track)
             if coarse is None:
                 continue
             # the fine samples around the coarse best, on its link
             reach = (coarse[1], coarse[2], 1.5 * self.spacing)
-            fine = self._search(q, r, prior, link, self._fine, reach, stay_on)
+            fine = self._search(q, r, prior, link, self._fine, reach, stay_on, track)
             found = fine if fine is not None and fine[0] <= coarse[0] else coarse
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
@@ -315,9 +339,12 @@ class ContactRefiner:
         surfaces: dict[str, _Surface],
         around: tuple[str, np.ndarray, float] | None,
         stay_on: str | None = None,
+        track: tuple[np.ndarray, float] = (np.zeros(3), 0.0),
     ) -> tuple[float, str, np.ndarray, np.ndarray] | None:
         """(cost, link, point, normal) of the cheapest admissible sample, None if none:
-        within ``radius`` of the prior, or within ``around = (link, centre, reach)``."""
+        within ``radius`` of the prior, or within ``around = (link, centre, reach)``;
+        ``track``: (previous point, 1 / track_std_m^2), the second 0 when there is none."""
+        prev, inv_st2 = track
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
         if around is None:
             links, centre, reach = self.links, prior, self.radius
@@ -349,6 +376,8 @@ class ContactRefiner:
                     1.0 / self.prior_std_m**2,
                     self.min_push_cos,
                     extra,
+                    prev,
+                    inv_st2,
                 )
                 if k >= 0 and (best is None or c < best[0]):
                     best = (float(c), link, R @ s.points[k] + o, R @ s.normals[k])
@@ -368,6 +397,9 @@ class ContactRefiner:
                 continue
             dp = pw - prior
             cost = un2 + np.einsum("ki,ki->k", dp, dp) / self.prior_std_m**2 + extra
+            if inv_st2 > 0:
+                dt = pw - prev
+                cost = cost + np.einsum("ki,ki->k", dt, dt) * inv_st2
             cost = np.where(ok, cost, np.inf)
             k = int(np.argmin(cost))
             if best is None or cost[k] < best[0]:

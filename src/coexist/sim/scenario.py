@@ -192,6 +192,8 @@ class LocalizationConfig:
     refine_residual_scale: float = 2.0  # [-]
     # what leaving the link of the same contact a tick ago costs the refinement [-]
     refine_switch_cost: float = 0.0
+    # how far the same contact's refined point may move per refinement [m] (0: no such prior)
+    refine_track_std: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -286,6 +288,11 @@ def _validate(sc: Scenario) -> None:
     for key in ("refine_prior_std", "refine_radius"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
+    track = sc.localization.refine_track_std
+    if not (math.isfinite(track) and track >= 0):
+        raise ConfigError(
+            f"localization.refine_track_std: must be a finite length >= 0 [m] (0: off), got {track}"
+        )
     if not (
         math.isfinite(sc.localization.refine_switch_cost)
         and sc.localization.refine_switch_cost >= 0
