@@ -34,6 +34,31 @@ def test_mujoco_depth_matches_our_rasteriser(world: World) -> None:
     assert np.percentile(np.abs(d[both] - v.depth[both]), 99) < 1e-3
 
 
+def test_depth_read_back_is_mujocos(world: World, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Renderer.depth's one-pass conversion of the depth buffer (numba, and its NumPy twin)
+    gives mujoco.Renderer.render's depth image bit for bit."""
+    from coexist.sim import render as render_mod
+    from coexist.sim.render import Renderer
+
+    cam = world.cameras[0]
+    with Renderer(world.model, cam.intrinsics.width, cam.intrinsics.height) as r:
+        assert r._fast_depth  # this MuJoCo has what the fast path drives
+        fast = r.depth(world.data, cam.name)
+        r._r.enable_depth_rendering()
+        r._r.update_scene(world.data, camera=cam.name)
+        reference = r._r.render().astype(np.float32)
+        r._r.disable_depth_rendering()
+        monkeypatch.setattr(render_mod, "optional_module", lambda name: None)
+        plain = r.depth(world.data, cam.name)
+        # without the private members (another MuJoCo version): render() itself
+        monkeypatch.setattr(r, "_fast_depth", False)
+        public = r.depth(world.data, cam.name)
+    assert np.isfinite(reference).all() and np.mean(reference < 4.0) > 0.1  # table, robot
+    for img in (fast, plain, public):
+        assert img.dtype == np.float32 and img.shape == reference.shape
+        np.testing.assert_array_equal(img, reference)
+
+
 def test_noise_statistics_range_and_quantisation(world: World) -> None:
     with SimulatedKinect(world, seed=3) as k:
         exact = k.exact_depth()

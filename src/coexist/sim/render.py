@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.errors import RenderError
 
 
@@ -44,6 +46,12 @@ class Renderer:
                 "imported (import coexist before mujoco does that when there is no display)"
             ) from exc
         self.width, self.height = width, height
+        self._model = model
+        # the depth fast path drives the renderer's own render and read-back (private
+        # members of mujoco.Renderer): where a MuJoCo version lacks them, render() is used
+        r = self._r
+        self._fast_depth = all(hasattr(r, a) for a in ("_rect", "_mjr_context", "_gl_context"))
+        self._zbuf = np.empty((height, width), np.float32)
 
     def rgb(self, data: object, camera: str) -> np.ndarray:
         """(H, W, 3) uint8 colour image."""
@@ -56,10 +64,52 @@ class Renderer:
 
         ``scene_option``: a ``mujoco.MjvOption`` (e.g. to hide geom groups), None: default.
         """
-        self._r.enable_depth_rendering()
-        self._r.update_scene(data, camera=camera, scene_option=scene_option)
-        out = self._r.render().astype(np.float32)
-        self._r.disable_depth_rendering()
+        r = self._r
+        r.enable_depth_rendering()
+        r.update_scene(data, camera=camera, scene_option=scene_option)
+        try:
+            if not self._fast_depth or r.scene.camera[0].orthographic:
+                return r.render().astype(np.float32)
+            return self._depth_fast()
+        finally:
+            r.disable_depth_rendering()
+
+    def _depth_fast(self) -> np.ndarray:
+        """mujoco.Renderer.render's depth image for a perspective camera (the same render
+        flags, the same float64 arithmetic rounded to float32 once), converted in one pass."""
+        import mujoco
+
+        r = self._r
+        scene = r.scene
+        flags = scene.flags.copy()
+        # as render() does: segmented rendering makes far depths more accurate
+        scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = True
+        scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = True
+        try:
+            if r._gl_context:
+                r._gl_context.make_current()
+            mujoco.mjr_render(r._rect, scene, r._mjr_context)
+            mujoco.mjr_readPixels(None, self._zbuf, r._rect, r._mjr_context)
+        finally:
+            scene.flags[:] = flags
+        # glFrustum's coefficients in float32 (render()'s values), in reversed-Z form
+        m: Any = self._model
+        extent = m.stat.extent
+        znear = np.float32(m.vis.map.znear * extent)
+        zfar = np.float32(m.vis.map.zfar * extent)
+        c = -(zfar + znear) / (zfar - znear)
+        d = -(np.float32(2) * zfar * znear) / (zfar - znear)
+        c = np.float32(-0.5) * c - np.float32(0.5)
+        d = np.float32(-0.5) * d
+        out = np.empty_like(self._zbuf)
+        kernels = optional_module("coexist.sim._render_kernels")
+        if kernels is not None:
+            kernels.linearize_depth(self._zbuf, float(c), float(d), out)
+        else:
+            z = self._zbuf.astype(np.float64)
+            z += np.float64(c)
+            np.divide(np.float64(d), z, out=z)
+            out[:] = z[::-1]
         return out
 
     def close(self) -> None:
