@@ -59,6 +59,28 @@ def test_depth_read_back_is_mujocos(world: World, monkeypatch: pytest.MonkeyPatc
         np.testing.assert_array_equal(img, reference)
 
 
+def test_depth_needs_no_multisampling(world: World) -> None:
+    """A renderer made with samples=0 (the depth cameras') gives the multisampled depth image,
+    edges aside, and leaves the model's own setting as it was."""
+    from coexist.errors import RenderError
+    from coexist.sim.render import Renderer
+
+    cam = world.cameras[0]
+    k = cam.intrinsics
+    before = int(world.model.vis.quality.offsamples)
+    with (
+        Renderer(world.model, k.width, k.height) as ms,
+        Renderer(world.model, k.width, k.height, samples=0) as single,
+    ):
+        a, b = ms.depth(world.data, cam.name), single.depth(world.data, cam.name)
+    assert int(world.model.vis.quality.offsamples) == before == 4
+    near = a < 4.0  # the robot and the table
+    assert near.mean() > 0.1
+    assert np.mean(np.abs(a - b) > 1e-3) <= 0.005  # (here: identical)
+    with pytest.raises(RenderError, match="samples"):
+        Renderer(world.model, k.width, k.height, samples=-1)
+
+
 def test_noise_statistics_range_and_quantisation(world: World) -> None:
     with SimulatedKinect(world, seed=3) as k:
         exact = k.exact_depth()

@@ -95,7 +95,8 @@ class VisionPipeline:
             try:
                 rngs = [np.random.default_rng(seed + i) for i in range(len(self.cameras))]
                 renderers = [
-                    Renderer(model, c.intrinsics.width, c.intrinsics.height) for c in self.cameras
+                    Renderer(model, c.intrinsics.width, c.intrinsics.height, samples=0)
+                    for c in self.cameras  # depth only: no multisampling (the same depth)
                 ]
                 robot = RobotModel(description, base_pose=base_pose)
                 virtual = VirtualRenderer(robot, padding=padding, backend=backend)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 from typing import Any
 
 import numpy as np
@@ -20,24 +21,43 @@ def ensure_gl_backend() -> str:
     return os.environ.get("MUJOCO_GL", "glfw")
 
 
+_CONTEXT_LOCK = threading.Lock()
+
+
 class Renderer:
     """RGB and depth images of a MuJoCo model from a named camera. Close it (or use ``with``).
 
     Args:
         model: the compiled ``mujoco.MjModel``.
         width, height: image size [px].
+        samples: multisampling of the offscreen buffer (None: the model's
+            ``vis.quality.offsamples``, MuJoCo's default 4). A depth camera needs none: 0 gives
+            the same depth image (tested) about 3x faster on a software GL (Mesa's llvmpipe),
+            where the multisampled buffer's fill dominates the render.
     """
 
-    def __init__(self, model: object, width: int, height: int) -> None:
+    def __init__(self, model: object, width: int, height: int, samples: int | None = None) -> None:
         backend = ensure_gl_backend()
         import mujoco
 
+        m: Any = model
+        if samples is not None and int(samples) < 0:
+            raise RenderError(f"samples must be >= 0 (0: no multisampling), got {samples}")
         # The offscreen buffer must hold the image.
-        vis = model.vis.global_  # type: ignore[attr-defined]
+        vis = m.vis.global_
         vis.offwidth = max(int(vis.offwidth), width)
         vis.offheight = max(int(vis.offheight), height)
         try:
-            self._r = mujoco.Renderer(model, height=height, width=width)
+            # the context reads offsamples when it is made: set it for this one only (under
+            # a lock: the vision thread makes its renderers while the main thread may too)
+            with _CONTEXT_LOCK:
+                default = int(m.vis.quality.offsamples)
+                if samples is not None:
+                    m.vis.quality.offsamples = int(samples)
+                try:
+                    self._r = mujoco.Renderer(model, height=height, width=width)
+                finally:
+                    m.vis.quality.offsamples = default
         except Exception as exc:
             raise RenderError(
                 f"no OpenGL context for offscreen rendering (MUJOCO_GL={backend}): {exc}. On a "

@@ -266,7 +266,7 @@ class SimulatedKinect:
         self.noise = noise if noise is not None else KinectNoise()
         self.rng = np.random.default_rng(seed)
         k = cam.intrinsics
-        self._renderer = Renderer(world.model, k.width, k.height)
+        self._renderer = Renderer(world.model, k.width, k.height, samples=0)  # depth only
         self._next = float(world.time)
 
     def exact_depth(self, hide_robot: bool = False) -> np.ndarray:
