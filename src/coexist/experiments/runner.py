@@ -85,9 +85,12 @@ def refine_from_candidates(
     the one that isolates the residual, ``chosen``, and the nearest others, up to
     ``max_priors``); the cheapest refinement wins. None when no candidate has a surface near
     it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
-    3.3 cm in ``lwr4p_front``, the same within a point elsewhere.) ``stay_on``: the link of the
-    same contact at the previous refinement (leaving it costs the refiner's ``switch_cost``);
-    ``previous``: that refinement's point carried to ``q`` (the refiner's ``track_std_m``)."""
+    3.3 cm in ``lwr4p_front``, the same within a point elsewhere; so was refining from the
+    isolated candidate alone whenever it explains all but 10-20 % of the residual: link
+    accuracy 91 -> 83 % in ``lwr4p_front`` over two seeds, the ``paper`` force error 14 -> 17 %.)
+    ``stay_on``: the link of the same contact at the previous refinement (leaving it costs the
+    refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
+    refiner's ``track_std_m``)."""
     others = [i for i in range(len(points)) if i != chosen]
     order = [chosen, *others[: max_priors - 1]]
     pts, lks = [points[i] for i in order], [links[i] for i in order]
