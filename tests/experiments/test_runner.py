@@ -215,6 +215,22 @@ def test_replaying_the_refinement_on_the_log(relax_run):
     deaf = replay_refinement(log, scenario_refiner(sc, residual_std_nm=1e6), step=4)
     assert abs(deaf.error_m_median - deaf.depth_error_m_median) < 0.006  # the 5 mm samples
     assert deaf.depth_error_m_median == res.depth_error_m_median
+    # the log holds the priors the run refined from: refined again, they give the run's points
+    refiner = scenario_refiner(sc, residual_std_nm=sigma)
+    cand = log["cand_point"]
+    assert cand.shape == (log["t"].size, 3, 3) and log["cand_link"].shape == (log["t"].size, 3)
+    ticks = np.flatnonzero(log["detected"] & ~np.isnan(cand[:, 0, 0]))
+    assert ticks.size > 50
+    np.testing.assert_array_equal(cand[ticks, 0], log["point_depth"][ticks])  # isolated first
+    for k in ticks[::25]:
+        keep = ~np.isnan(cand[k, :, 0])
+        links = [str(x) for x in log["cand_link"][k][keep]]
+        again = refiner.refine_any(log["q"][k], log["r"][k], list(cand[k][keep]), links)
+        assert again is not None and again.link == log["link_est"][k]
+        np.testing.assert_allclose(again.position, log["point_est"][k], atol=1e-9)
+    # an older log, without them: the isolated candidate alone
+    old = {k: v for k, v in log.items() if k not in ("cand_point", "cand_link")}
+    assert replay_refinement(old, refiner, step=4).samples == res.samples
     with pytest.raises(InputError, match="log lacks r"):
         replay_refinement({k: v for k, v in log.items() if k != "r"}, scenario_refiner(sc))
     with pytest.raises(InputError, match="step"):

@@ -6,11 +6,12 @@ only in how well. Replayed on a logged run, the refiner sees the same configurat
 residuals and camera points for every setting, and the settings compare on equal terms. This
 is how the runner's ``sigma_r`` was chosen (see ``docs/scenarios.md``).
 
-The log holds the camera's isolated candidate per tick (``point_depth``, ``link_depth``), not
-all of the camera's candidates, so a replay refines from that one prior (the runner also starts
-from two more). Errors are measured against the force-weighted mean of the true contacts and
-the link taking most of the force (``point_true``, ``link_true``): stricter than the run's
-metrics, which accept any touched link and the nearest touch.
+A log holds the priors the run's refinement started from (``cand_point``, ``cand_link``: the
+camera's isolated candidate and its nearest others), and the replay starts from the same ones;
+a log written before they were recorded gives the isolated candidate alone (``point_depth``,
+``link_depth``), one prior per tick. Errors are measured against the force-weighted mean of
+the true contacts and the link taking most of the force (``point_true``, ``link_true``):
+stricter than the run's metrics, which accept any touched link and the nearest touch.
 """
 
 from __future__ import annotations
@@ -113,10 +114,17 @@ def replay_refinement(
         raise InputError("no logged tick has a detected contact, a camera point and a true force")
     r = np.asarray(log["r"], dtype=float)
     truth = np.asarray(log["point_true"], dtype=float)
+    priors = "cand_point" in log and "cand_link" in log
     err, ok, derr, dok = [], [], [], []
     for k in ticks:
         link_d = str(log["link_depth"][k]) or None
-        ref = refiner.refine(q[k], r[k], depth[k], link_d)
+        if priors:  # the run's own priors (NaN rows: fewer candidates that tick)
+            pts = np.asarray(log["cand_point"][k], dtype=float)
+            keep = ~np.isnan(pts[:, 0])
+            links = [str(x) or None for x in np.asarray(log["cand_link"][k])[keep]]
+            ref = refiner.refine_any(q[k], r[k], list(pts[keep]), links)
+        else:
+            ref = refiner.refine(q[k], r[k], depth[k], link_d)
         point, link = (depth[k], link_d) if ref is None else (ref.position, ref.link)
         true_link = str(log["link_true"][k])
         err.append(float(np.linalg.norm(point - truth[k])))

@@ -67,6 +67,12 @@ REFINE_PRIORS = 3
 RESIDUAL_STD_FLOOR_NM = 0.01
 
 
+def prior_order(n: int, chosen: int, max_priors: int = REFINE_PRIORS) -> list[int]:
+    """Indices of the camera's ``n`` candidates (nearest first) the refinement starts from:
+    the isolated one, ``chosen``, then the nearest others, ``max_priors`` in all."""
+    return [chosen, *(i for i in range(n) if i != chosen)][:max_priors]
+
+
 def refine_from_candidates(
     refiner: ContactRefiner,
     q: np.ndarray,
@@ -91,8 +97,7 @@ def refine_from_candidates(
     ``stay_on``: the link of the same contact at the previous refinement (leaving it costs the
     refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
     refiner's ``track_std_m``)."""
-    others = [i for i in range(len(points)) if i != chosen]
-    order = [chosen, *others[: max_priors - 1]]
+    order = prior_order(len(points), chosen, max_priors)
     pts, lks = [points[i] for i in order], [links[i] for i in order]
     ref = refiner.refine_any(q, r, pts, lks, stay_on, previous)
     return ref, 0.0 if ref is None else ref.seconds
@@ -412,6 +417,9 @@ def run_scenario(
             # too old (ControllerConfig.point_timeout, 100 ms)
             force = np.zeros(3)
             basis = np.zeros((3, 3))
+            # the priors the refinement starts from, as refine_from_candidates orders them
+            cand_point = np.full((REFINE_PRIORS, 3), np.nan)
+            cand_link = [""] * REFINE_PRIORS
             c_link = depth_link = last_points[0].link if last_points else None
             c_pos = depth_pos = None
             point_t = last_point_t
@@ -430,6 +438,8 @@ def run_scenario(
                     for p, x in zip(last_points, now, strict=True)
                 ]
                 iso = isolate_contact(Js, r, atol=FORCE_LEVER_TOL_M)
+                for j, i in enumerate(prior_order(len(now), iso.chosen)):
+                    cand_point[j], cand_link[j] = now[i], last_points[i].link
                 c_link = depth_link = last_points[iso.chosen].link
                 c_pos = depth_pos = now[iso.chosen]
                 est = iso.estimate
@@ -508,6 +518,8 @@ def run_scenario(
                 force_est=force,
                 force_true=f_true,
                 force_obs_basis=basis,
+                cand_point=cand_point,
+                cand_link=np.array(cand_link),
                 point_est=c_pos if c_pos is not None else np.full(3, np.nan),
                 link_est=c_link if c_link is not None else "",
                 point_depth=depth_pos if depth_pos is not None else np.full(3, np.nan),
