@@ -73,13 +73,13 @@ def test_detection_and_task_metrics(paper):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not met yet; measured here (2-core Xeon): localisation median 1.7 cm, link "
-    "accuracy 88 % (seeds 1 and 2: 92 %, 83 %), force error median 15 % (7.5 % of the "
+    reason="not met yet; measured here (2-core Xeon): localisation median 1.2 cm, link "
+    "accuracy 93 % (seeds 1 and 2: 94 %, 89 %), force error median 18 % (9 % of the "
     "observable part: contacts on link 3 give a rank-2 J_c with a 10 cm lever arm); the "
-    "camera's point alone 3.7 cm / 75 %. By phase: the hand on link 3 1.6 cm / 88 % (the "
-    "camera's link 100 %: the refiner puts 12 % of the ticks on link 4, across the elbow); "
-    "the push on link 6 2.7 cm / 64 % (camera 47 %); the push on link 3 5.2 cm / 98 %; the "
-    "box on link 5 1.3 cm / 83 %, force 3 %; the wedge 3.7 cm / 100 %",
+    "camera's point alone 2.8 cm / 83 %. By phase: the hand on link 3 1.1 cm / 90 % (the "
+    "camera's link 100 %: the refiner puts 10 % of the ticks on link 4, across the elbow); "
+    "the push on link 6 2.2 cm / 70 % (camera 52 %); the push on link 3 3.3 cm / 99 %; the "
+    "box on link 5 0.9 cm / 92 %; the wedge 3.2 cm / 99 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper

@@ -64,6 +64,15 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ),
         ({"localization": {"cell": -0.01}}, r"localization.cell: must be >= 0 \[m\]"),
         (
+            {"localization": {"refine_min_push_cos": 1.5}},
+            r"localization.refine_min_push_cos: must be a cosine in \[-1, 1\]",
+        ),
+        (
+            {"localization": {"refine_push_std": -0.1}},
+            r"localization.refine_push_std: must be an angle >= 0",
+        ),
+        ({"localization": {"refine_spacing": 0}}, r"localization.refine_spacing: must be > 0"),
+        (
             {"localization": {"refine_track_std": -0.01}},
             r"localization.refine_track_std: must be a finite length >= 0",
         ),

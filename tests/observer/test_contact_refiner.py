@@ -104,6 +104,8 @@ def test_tracking_the_contacts_point(refiner):
         tr.refine_any(Q, np.zeros(model.n), [prior], [None], previous=np.full(3, np.nan))
     with pytest.raises(InputError, match="track_std_m"):
         ContactRefiner(model, track_std_m=-0.1)
+    with pytest.raises(InputError, match="push_std_rad"):
+        ContactRefiner(model, push_std_rad=-0.1)
 
 
 def test_no_residual_keeps_the_prior_on_the_surface(lwr, refiner):
@@ -211,7 +213,7 @@ def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
     model = refiner.robot
     rng = np.random.default_rng(11)
     weighted = ContactRefiner(model, residual_std_nm=[0.1, 0.12, 0.05, 0.05, 0.03, 0.03, 0.03])
-    tracking = ContactRefiner(model, track_std_m=0.03, switch_cost=2.0)
+    tracking = ContactRefiner(model, track_std_m=0.03, switch_cost=2.0, push_std_rad=0.5)
     cases = []
     for link in ("link3", "link4", "link5", "link6", "link7"):
         sp = sample_surface_point(model, Q, link, rng)

@@ -291,6 +291,9 @@ def make_refiner(
         "prior_std_m": lc.refine_prior_std,
         "radius": lc.refine_radius,
         "lever_tol_m": FORCE_LEVER_TOL_M,
+        "min_push_cos": lc.refine_min_push_cos,
+        "push_std_rad": lc.refine_push_std,
+        "spacing": lc.refine_spacing,
         "switch_cost": lc.refine_switch_cost,
         "track_std_m": lc.refine_track_std,
     }

@@ -36,6 +36,7 @@ def search_link(  # type: ignore[no-untyped-def]
     extra,  # cost added to every sample (another link than the camera's)
     prev,  # (3,) the same contact's point a tick ago, world [m]
     inv_st2,  # 1 / sigma_t^2 [1/m^2] (0: no such term)
+    inv_sa,  # 1 / sigma_a [1/rad]: the force's angle to the inward normal (0: no such term)
 ):
     """(cost, index) of the cheapest admissible sample inside the ball; index -1: none."""
     n = r.shape[0]
@@ -91,6 +92,9 @@ def search_link(  # type: ignore[no-untyped-def]
         if inv_st2 > 0:
             tx, ty, tz = px - prev[0], py - prev[1], pz - prev[2]
             cost += (tx * tx + ty * ty + tz * tz) * inv_st2
+        if inv_sa > 0 and fn >= 1e-9:
+            a = math.acos(min(max(push, -1.0), 1.0)) * inv_sa
+            cost += a * a
         if cost < best:
             best = cost
             best_k = k

@@ -155,6 +155,9 @@ class ContactRefiner:
             next [m] (0: no such term): with :meth:`refine_any`'s ``previous``, the cost gains
             ``|x - previous|^2 / track_std_m^2``, a random-walk prior on the touch point: a
             touch slides, it does not jump to the other side of a joint.
+        push_std_rad: spread of the angle between the force and the inward normal [rad] (0:
+            no such term): the cost gains ``(angle / push_std_rad)^2``, a prior that contacts
+            push along the normal, within friction (the hard limit stays ``min_push_cos``).
         seed: seed of the surface sampling (the samples are fixed at construction).
 
     Raises:
@@ -175,6 +178,7 @@ class ContactRefiner:
         other_link_cost: float = 4.0,
         switch_cost: float = 0.0,
         track_std_m: float = 0.0,
+        push_std_rad: float = 0.0,
         seed: int = 0,
     ) -> None:
         sigma = np.asarray(residual_std_nm, dtype=float)
@@ -197,6 +201,7 @@ class ContactRefiner:
             ("other_link_cost", other_link_cost),
             ("switch_cost", switch_cost),
             ("track_std_m", track_std_m),
+            ("push_std_rad", push_std_rad),
         ):
             if not (math.isfinite(value) and value >= 0):
                 raise InputError(f"{name} must be a finite number >= 0, got {value}")
@@ -227,6 +232,8 @@ class ContactRefiner:
         self.switch_cost = float(switch_cost)
         self.track_std_m = float(track_std_m)
         self._inv_st2 = 1.0 / self.track_std_m**2 if self.track_std_m > 0 else 0.0
+        self.push_std_rad = float(push_std_rad)
+        self._inv_sa = 1.0 / self.push_std_rad if self.push_std_rad > 0 else 0.0
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
         self._fine: dict[str, _Surface] = {}
@@ -345,6 +352,7 @@ class ContactRefiner:
         within ``radius`` of the prior, or within ``around = (link, centre, reach)``;
         ``track``: (previous point, 1 / track_std_m^2), the second 0 when there is none."""
         prev, inv_st2 = track
+        min_cos = self.min_push_cos
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
         if around is None:
             links, centre, reach = self.links, prior, self.radius
@@ -374,10 +382,11 @@ class ContactRefiner:
                     self._w,
                     self._eps_w,
                     1.0 / self.prior_std_m**2,
-                    self.min_push_cos,
+                    min_cos,
                     extra,
                     prev,
                     inv_st2,
+                    self._inv_sa,
                 )
                 if k >= 0 and (best is None or c < best[0]):
                     best = (float(c), link, R @ s.points[k] + o, R @ s.normals[k])
@@ -392,7 +401,7 @@ class ContactRefiner:
             un2, f = _costs(J6[:3], J6[3:], o, pw, r, self._eps_w, self._w)
             fn = np.linalg.norm(f, axis=1)
             push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
-            ok = (push >= self.min_push_cos) | (fn < 1e-9)
+            ok = (push >= min_cos) | (fn < 1e-9)
             if not ok.any():
                 continue
             dp = pw - prior
@@ -400,6 +409,9 @@ class ContactRefiner:
             if inv_st2 > 0:
                 dt = pw - prev
                 cost = cost + np.einsum("ki,ki->k", dt, dt) * inv_st2
+            if self._inv_sa > 0:  # the force's angle to the inward normal (none: no force)
+                ang = np.arccos(np.clip(push, -1.0, 1.0)) * self._inv_sa
+                cost = cost + np.where(fn >= 1e-9, ang * ang, 0.0)
             cost = np.where(ok, cost, np.inf)
             k = int(np.argmin(cost))
             if best is None or cost[k] < best[0]:

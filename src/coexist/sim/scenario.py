@@ -190,6 +190,12 @@ class LocalizationConfig:
     # run's residual spread (RMS over the joints) times refine_residual_scale
     refine_residual_std: float | tuple[float, ...] | None = None
     refine_residual_scale: float = 2.0  # [-]
+    # smallest cosine between a candidate point's force and its inward normal [-] (the
+    # refiner's own default is -0.2; 0.6 measured better in closed loop, docs/scenarios.md)
+    refine_min_push_cos: float = 0.6
+    # spread of that angle [rad] (0: no such prior)
+    refine_push_std: float = 0.0
+    refine_spacing: float = 0.02  # the refiner's coarse surface samples, this far apart [m]
     # what leaving the link of the same contact a tick ago costs the refinement [-]
     refine_switch_cost: float = 0.0
     # how far the same contact's refined point may move per refinement [m] (0: no such prior)
@@ -285,9 +291,21 @@ def _validate(sc: Scenario) -> None:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
-    for key in ("refine_prior_std", "refine_radius"):
+    for key in ("refine_prior_std", "refine_radius", "refine_spacing"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
+    if not -1.0 <= sc.localization.refine_min_push_cos <= 1.0:
+        raise ConfigError(
+            "localization.refine_min_push_cos: must be a cosine in [-1, 1], got "
+            f"{sc.localization.refine_min_push_cos}"
+        )
+    if not (
+        math.isfinite(sc.localization.refine_push_std) and sc.localization.refine_push_std >= 0
+    ):
+        raise ConfigError(
+            "localization.refine_push_std: must be an angle >= 0 [rad] (0: off), got "
+            f"{sc.localization.refine_push_std}"
+        )
     track = sc.localization.refine_track_std
     if not (math.isfinite(track) and track >= 0):
         raise ConfigError(
