@@ -26,7 +26,8 @@ does.
 
 Two optional terms carry a contact from one tick to the next (both off by default): points on
 another link than the same contact's a tick ago pay ``switch_cost``, and
-``|x - x_prev|^2 / track_std_m^2`` pulls the point towards where that contact was.
+``|x - x_prev|^2 / track_std_m^2`` pulls the point towards where that contact was. A third,
+``(angle / push_std_rad)^2``, softly prefers forces along the inward normal (off by default).
 
 The surfaces are sampled once (area-uniform, fixed seed, ``spacing`` apart); a coarse pass over
 those samples is followed by a fine pass (``spacing / 4``) around the coarse best.
@@ -352,7 +353,6 @@ class ContactRefiner:
         within ``radius`` of the prior, or within ``around = (link, centre, reach)``;
         ``track``: (previous point, 1 / track_std_m^2), the second 0 when there is none."""
         prev, inv_st2 = track
-        min_cos = self.min_push_cos
         best: tuple[float, str, np.ndarray, np.ndarray] | None = None
         if around is None:
             links, centre, reach = self.links, prior, self.radius
@@ -382,7 +382,7 @@ class ContactRefiner:
                     self._w,
                     self._eps_w,
                     1.0 / self.prior_std_m**2,
-                    min_cos,
+                    self.min_push_cos,
                     extra,
                     prev,
                     inv_st2,
@@ -401,7 +401,7 @@ class ContactRefiner:
             un2, f = _costs(J6[:3], J6[3:], o, pw, r, self._eps_w, self._w)
             fn = np.linalg.norm(f, axis=1)
             push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
-            ok = (push >= min_cos) | (fn < 1e-9)
+            ok = (push >= self.min_push_cos) | (fn < 1e-9)
             if not ok.any():
                 continue
             dp = pw - prior
