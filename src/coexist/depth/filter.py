@@ -28,6 +28,7 @@ from enum import IntEnum
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.depth import _numpy_kernels as _K
 from coexist.depth.backends import Backend, get_backend
 from coexist.depth.camera import Camera
@@ -148,9 +149,8 @@ class FilteredFrame:
         not to be changed)."""
         box = self.__dict__.get("_obstacle_box")
         if box is None:
-            try:
-                from coexist.depth._numba_kernels import obstacle_box
-            except ImportError:
+            kernels = optional_module("coexist.depth._numba_kernels")
+            if kernels is None:
                 ys, xs = np.nonzero(self.obstacle)
                 h, w = self.depth.shape
                 box = (
@@ -159,7 +159,7 @@ class FilteredFrame:
                     else (h, -1, w, -1)
                 )
             else:
-                box = tuple(int(v) for v in obstacle_box(self.depth, float(self.max_depth)))
+                box = tuple(int(v) for v in kernels.obstacle_box(self.depth, float(self.max_depth)))
             object.__setattr__(self, "_obstacle_box", box)
         return box
 

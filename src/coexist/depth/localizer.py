@@ -32,6 +32,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.depth.backends import Backend, get_backend
 from coexist.depth.distances import DEFAULT_RHO, DistanceImage, depth_distances
 from coexist.depth.filter import FilteredFrame, RobotFilter
@@ -498,9 +499,8 @@ def _summary(di: DistanceImage, d_th: float) -> tuple[int, float, tuple[int, int
     dist, _, by, bx = di.window(*box)
     if dist.size == 0:
         return 0, float("inf"), none
-    try:
-        from coexist.depth._numba_kernels import distance_summary
-    except ImportError:
+    kernels = optional_module("coexist.depth._numba_kernels")
+    if kernels is None:
         j = int(np.argmin(dist))
         best = float(dist.flat[j])
         ys, xs = np.nonzero(dist < d_th)
@@ -508,7 +508,7 @@ def _summary(di: DistanceImage, d_th: float) -> tuple[int, float, tuple[int, int
         x0, x1 = (int(xs.min()), int(xs.max())) if len(ys) else (0, -1)
     else:
         # float64 threshold: the box holds every pixel NumPy's ``dist < d_th`` may count
-        j, best, y0, y1, x0, x1 = distance_summary(dist, float(d_th))
+        j, best, y0, y1, x0, x1 = kernels.distance_summary(dist, float(d_th))
     if not np.isfinite(best):
         return 0, float(best), none
     fy, fx = divmod(int(j), dist.shape[1])
