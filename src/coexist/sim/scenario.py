@@ -299,26 +299,15 @@ def _validate(sc: Scenario) -> None:
             "localization.refine_min_push_cos: must be a cosine in [-1, 1], got "
             f"{sc.localization.refine_min_push_cos}"
         )
-    if not (
-        math.isfinite(sc.localization.refine_push_std) and sc.localization.refine_push_std >= 0
+    # the refiner's optional terms: 0 turns each off
+    for key, what in (
+        ("refine_push_std", "an angle >= 0 [rad] (0: off)"),
+        ("refine_track_std", "a finite length >= 0 [m] (0: off)"),
+        ("refine_switch_cost", "a finite number >= 0"),
     ):
-        raise ConfigError(
-            "localization.refine_push_std: must be an angle >= 0 [rad] (0: off), got "
-            f"{sc.localization.refine_push_std}"
-        )
-    track = sc.localization.refine_track_std
-    if not (math.isfinite(track) and track >= 0):
-        raise ConfigError(
-            f"localization.refine_track_std: must be a finite length >= 0 [m] (0: off), got {track}"
-        )
-    if not (
-        math.isfinite(sc.localization.refine_switch_cost)
-        and sc.localization.refine_switch_cost >= 0
-    ):
-        raise ConfigError(
-            f"localization.refine_switch_cost: must be a finite number >= 0, got "
-            f"{sc.localization.refine_switch_cost}"
-        )
+        value = getattr(sc.localization, key)
+        if not (math.isfinite(value) and value >= 0):
+            raise ConfigError(f"localization.{key}: must be {what}, got {value}")
     if not 0 <= sc.localization.cell < sc.localization.padding + 0.02:
         raise ConfigError(
             f"localization.cell: must be >= 0 [m] (0: the full meshes) and small against the "
