@@ -202,6 +202,8 @@ def test_replaying_the_refinement_on_the_log(relax_run):
     camera's point; bad logs are refused."""
     from coexist.errors import InputError
     from coexist.experiments.replay import replay_refinement, scenario_refiner
+    from coexist.experiments.runner import make_switch_test
+    from coexist.observer import LinkSwitchTest
 
     out, m = relax_run
     sigma = np.array(m["refine_residual_std_nm"])
@@ -215,19 +217,18 @@ def test_replaying_the_refinement_on_the_log(relax_run):
     deaf = replay_refinement(log, scenario_refiner(sc, residual_std_nm=1e6), step=4)
     assert abs(deaf.error_m_median - deaf.depth_error_m_median) < 0.006  # the 5 mm samples
     assert deaf.depth_error_m_median == res.depth_error_m_median
-    # the log holds the priors the run refined from: refined again, they give the run's points
+    # the log holds the priors the run refined from: replayed in order with the run's
+    # settings (its link test included), they give the run's points at every refined tick
     refiner = scenario_refiner(sc, residual_std_nm=sigma)
     cand = log["cand_point"]
     assert cand.shape == (log["t"].size, 3, 3) and log["cand_link"].shape == (log["t"].size, 3)
     ticks = np.flatnonzero(log["detected"] & ~np.isnan(cand[:, 0, 0]))
     assert ticks.size > 50
     np.testing.assert_array_equal(cand[ticks, 0], log["point_depth"][ticks])  # isolated first
-    for k in ticks[::25]:
-        keep = ~np.isnan(cand[k, :, 0])
-        links = [str(x) for x in log["cand_link"][k][keep]]
-        again = refiner.refine_any(log["q"][k], log["r"][k], list(cand[k][keep]), links)
-        assert again is not None and again.link == log["link_est"][k]
-        np.testing.assert_allclose(again.position, log["point_est"][k], atol=1e-9)
+    again = replay_refinement(log, refiner, min_force_n=-1.0, switch_test=make_switch_test(sc))
+    np.testing.assert_array_equal(again.ticks, ticks)
+    assert again.links == tuple(str(x) for x in log["link_est"][ticks])
+    np.testing.assert_allclose(again.points, log["point_est"][ticks], atol=1e-9)
     # an older log, without them: the isolated candidate alone
     old = {k: v for k, v in log.items() if k not in ("cand_point", "cand_link")}
     assert replay_refinement(old, refiner, step=4).samples == res.samples
@@ -235,3 +236,5 @@ def test_replaying_the_refinement_on_the_log(relax_run):
         replay_refinement({k: v for k, v in log.items() if k != "r"}, scenario_refiner(sc))
     with pytest.raises(InputError, match="step"):
         replay_refinement(log, scenario_refiner(sc), step=0)
+    with pytest.raises(InputError, match="step must be 1"):
+        replay_refinement(log, refiner, step=2, switch_test=LinkSwitchTest(4.0))

@@ -83,6 +83,46 @@ def test_staying_on_the_contacts_link(refiner):
         ContactRefiner(model, switch_cost=-1.0)
 
 
+def test_link_costs_and_the_link_switch_test(refiner):
+    # links 5 and 6 explain no residual alike: the link-6 prior is nearer, so link 6 is the
+    # cheapest; a contact the switch test holds on link 5 stays there, at link 5's cheapest
+    # point, until link 6's lead has summed past the threshold
+    from coexist.observer import LinkSwitchTest
+
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link6", np.random.default_rng(2))
+    priors = [sp.position, sp.position + 0.03 * sp.normal]
+    r0 = np.zeros(model.n)
+    plain = refiner.refine_any(Q, r0, priors, ["link6", "link5"])
+    assert plain is not None and plain.link == "link6"
+    assert dict(plain.link_costs) == {"link6": pytest.approx(plain.cost)}  # the winner's only
+    # a new contact: the test starts it on the cheapest link, the same refinement
+    free = refiner.refine_any(Q, r0, priors, ["link6", "link5"], switch_test=LinkSwitchTest(9.0))
+    assert free is not None and free.link == "link6" and free.cost == plain.cost
+    np.testing.assert_array_equal(free.position, plain.position)
+    costs = free.link_costs
+    assert {"link5", "link6"} <= set(costs)
+    assert costs["link6"] == pytest.approx(free.cost)
+    assert all(c >= free.cost for c in costs.values())
+    lead = costs["link5"] - costs["link6"]
+    assert lead > 0
+    test = LinkSwitchTest(2.5 * lead)
+    test.update({"link5": 0.0, "link6": 1.0})  # the contact began on link 5
+    held = refiner.refine_any(Q, r0, priors, ["link6", "link5"], switch_test=test)
+    assert held is not None and held.link == "link5" and test.link == "link5"
+    assert held.cost == pytest.approx(costs["link5"]) and held.cost > free.cost
+    assert _link_distance(refiner.robot.description, model, Q, "link5", held.position) < 2e-3
+    # the third refinement with the same lead moves it (sums lead, 2 lead, 3 lead)
+    links = [
+        refiner.refine_any(Q, r0, priors, ["link6", "link5"], switch_test=test).link
+        for _ in range(2)
+    ]
+    assert links == ["link5", "link6"]
+    again = refiner.refine_any(Q, r0, priors, ["link6", "link5"], switch_test=test)
+    assert again.link == "link6"
+    np.testing.assert_allclose(again.position, free.position)
+
+
 def test_tracking_the_contacts_point(refiner):
     # no residual: the prior decides alone; a contact point a tick ago pulls the refinement
     # towards it, the more the smaller track_std_m

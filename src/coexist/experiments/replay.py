@@ -24,7 +24,7 @@ import numpy as np
 
 from coexist.errors import InputError
 from coexist.experiments.runner import make_refiner
-from coexist.observer import ContactRefiner
+from coexist.observer import ContactRefiner, LinkSwitchTest
 from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import Scenario
 from coexist.sim.world import WorldConfig
@@ -51,8 +51,11 @@ class ReplayResult(NamedTuple):
         link_accuracy: fraction of ticks whose refined link is the true one [-].
         depth_error_m_median: the camera's point to the true contact point [m].
         depth_link_accuracy: the same for the camera's link [-].
-        samples: ticks replayed.
+        samples: ticks measured.
         seconds: wall time of the replay [s].
+        ticks: (samples,) the measured ticks' indices in the log.
+        points: (samples, 3) their refined points (the camera's where none), world [m].
+        links: their refined links (the camera's where none).
     """
 
     error_m_median: float
@@ -61,6 +64,9 @@ class ReplayResult(NamedTuple):
     depth_link_accuracy: float
     samples: int
     seconds: float
+    ticks: np.ndarray  # (samples,)
+    points: np.ndarray  # (samples, 3) [m]
+    links: tuple[str, ...]
 
 
 def scenario_refiner(sc: Scenario, **overrides: Any) -> ContactRefiner:
@@ -76,19 +82,26 @@ def replay_refinement(
     refiner: ContactRefiner,
     step: int = 1,
     min_force_n: float = 1.0,
+    switch_test: LinkSwitchTest | None = None,
 ) -> ReplayResult:
     """Refine the camera's point of every ``step``-th logged tick with a detected contact and
     a true force over ``min_force_n`` [N], and measure both points against the truth.
+
+    With a ``switch_test`` (e.g. :func:`~coexist.experiments.runner.make_switch_test` of the
+    run's scenario) every tick the run refined is replayed, in order, as the run did (the test
+    is sequential; reset where the detection ends), and the eligible ones are measured.
 
     Args:
         log: a run's signals (``np.load(".../log.npz")``); needs :data:`REPLAY_KEYS`.
         refiner: the refiner to replay (e.g. :func:`scenario_refiner`); its robot must be the
             logged one, placed as in the run's world.
-        step: replay every ``step``-th eligible tick (>= 1).
+        step: replay every ``step``-th eligible tick (>= 1; 1 with a ``switch_test``).
         min_force_n: smallest true contact force a tick needs [N].
+        switch_test: the link test to replay with (None: the cheapest link every tick).
 
     Raises:
-        InputError: missing signals, a log of another robot, ``step < 1``, or no eligible tick.
+        InputError: missing signals, a log of another robot, ``step < 1`` (or > 1 with a
+            switch test), or no eligible tick.
     """
     t0 = time.perf_counter()
     missing = [k for k in REPLAY_KEYS if k not in log]
@@ -99,6 +112,10 @@ def replay_refinement(
         )
     if int(step) < 1:
         raise InputError(f"step must be >= 1, got {step}")
+    if switch_test is not None and int(step) != 1:
+        raise InputError(
+            f"a switch test replays every refined tick in order: step must be 1, got {step}"
+        )
     q = np.asarray(log["q"], dtype=float)
     if q.ndim != 2 or q.shape[1] != refiner.robot.n:
         raise InputError(
@@ -107,8 +124,9 @@ def replay_refinement(
         )
     depth = np.asarray(log["point_depth"], dtype=float)
     f_true = np.linalg.norm(np.asarray(log["force_true"], dtype=float), axis=1)
-    eligible = np.asarray(log["detected"]).astype(bool) & ~np.isnan(depth[:, 0])
-    eligible &= f_true > min_force_n
+    detected = np.asarray(log["detected"]).astype(bool)
+    refined = detected & ~np.isnan(depth[:, 0])  # the ticks the run refined
+    eligible = refined & (f_true > min_force_n)
     ticks = np.flatnonzero(eligible)[:: int(step)]
     if ticks.size == 0:
         raise InputError("no logged tick has a detected contact, a camera point and a true force")
@@ -116,17 +134,32 @@ def replay_refinement(
     truth = np.asarray(log["point_true"], dtype=float)
     priors = "cand_point" in log and "cand_link" in log
     err, ok, derr, dok = [], [], [], []
+    out_ticks: list[int] = []
+    out_points: list[np.ndarray] = []
+    out_links: list[str] = []
+    if switch_test is not None:  # every refined tick, in order; the test reset between contacts
+        switch_test.reset()
+        measured = set(ticks.tolist())
+        ticks = np.flatnonzero(refined | ~detected)
     for k in ticks:
+        if switch_test is not None and not detected[k]:
+            switch_test.reset()
+            continue
         link_d = str(log["link_depth"][k]) or None
         if priors:  # the run's own priors (NaN rows: fewer candidates that tick)
             pts = np.asarray(log["cand_point"][k], dtype=float)
             keep = ~np.isnan(pts[:, 0])
             links = [str(x) or None for x in np.asarray(log["cand_link"][k])[keep]]
-            ref = refiner.refine_any(q[k], r[k], list(pts[keep]), links)
+            ref = refiner.refine_any(q[k], r[k], list(pts[keep]), links, switch_test=switch_test)
         else:
-            ref = refiner.refine(q[k], r[k], depth[k], link_d)
+            ref = refiner.refine_any(q[k], r[k], [depth[k]], [link_d], switch_test=switch_test)
+        if switch_test is not None and k not in measured:
+            continue
         point, link = (depth[k], link_d) if ref is None else (ref.position, ref.link)
         true_link = str(log["link_true"][k])
+        out_ticks.append(int(k))
+        out_points.append(np.asarray(point, dtype=float))
+        out_links.append(link or "")
         err.append(float(np.linalg.norm(point - truth[k])))
         ok.append(link == true_link)
         derr.append(float(np.linalg.norm(depth[k] - truth[k])))
@@ -136,6 +169,9 @@ def replay_refinement(
         float(np.mean(ok)),
         float(np.median(derr)),
         float(np.mean(dok)),
-        int(ticks.size),
+        len(err),
         time.perf_counter() - t0,
+        np.array(out_ticks, dtype=int),
+        np.array(out_points).reshape(-1, 3),
+        tuple(out_links),
     )

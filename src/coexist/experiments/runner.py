@@ -42,6 +42,7 @@ from coexist.experiments.vision import VisionPipeline
 from coexist.observer import (
     CollisionDetector,
     ContactRefiner,
+    LinkSwitchTest,
     MomentumObserver,
     Refinement,
     isolate_contact,
@@ -83,6 +84,7 @@ def refine_from_candidates(
     max_priors: int = REFINE_PRIORS,
     stay_on: str | None = None,
     previous: np.ndarray | None = None,
+    switch_test: LinkSwitchTest | None = None,
 ) -> tuple[Refinement | None, float]:
     """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
     camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
@@ -96,10 +98,11 @@ def refine_from_candidates(
     accuracy 91 -> 83 % in ``lwr4p_front`` over two seeds, the ``paper`` force error 14 -> 17 %.)
     ``stay_on``: the link of the same contact at the previous refinement (leaving it costs the
     refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
-    refiner's ``track_std_m``)."""
+    refiner's ``track_std_m``); ``switch_test``: the contact's link test (the scenario's
+    ``refine_switch_evidence``), updated by the refinement."""
     order = prior_order(len(points), chosen, max_priors)
     pts, lks = [points[i] for i in order], [links[i] for i in order]
-    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous)
+    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous, switch_test)
     return ref, 0.0 if ref is None else ref.seconds
 
 
@@ -268,6 +271,15 @@ def refiner_residual_std(sc: Scenario, calibrated_std: np.ndarray | None) -> flo
     return max(lc.refine_residual_scale * rms, RESIDUAL_STD_FLOOR_NM)
 
 
+def make_switch_test(sc: Scenario) -> LinkSwitchTest | None:
+    """The link test of a run of ``sc`` (``[localization] refine_switch_evidence``; None when
+    it is 0 or the residual refinement is off)."""
+    lc = sc.localization
+    if not lc.residual_refine or lc.refine_switch_evidence <= 0:
+        return None
+    return LinkSwitchTest(lc.refine_switch_evidence)
+
+
 def make_refiner(
     sc: Scenario, model: RobotModel, calibrated_std: np.ndarray | None = None, **overrides: Any
 ) -> ContactRefiner:
@@ -392,6 +404,7 @@ def run_scenario(
         last_local: list[np.ndarray] = []
         stay_link: str | None = None  # the refined link of the contact going on ...
         stay_local = np.zeros(3)  # ... and its point there, in that link's frame [m]
+        switch_test = make_switch_test(sc)
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -407,6 +420,8 @@ def run_scenario(
             d = det.step(r, dt)
             if not d.detected:
                 stay_link = None  # that contact is over
+                if switch_test is not None:
+                    switch_test.reset()
             loc = None
             if s.t + 1e-9 >= next_loc and localizer.filtered_frames:
                 next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
@@ -462,6 +477,7 @@ def run_scenario(
                         iso.chosen,
                         stay_on=stay_link,
                         previous=prev,
+                        switch_test=switch_test,
                     )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3

@@ -37,8 +37,8 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
-from typing import NamedTuple
+from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -47,6 +47,11 @@ from coexist.errors import InputError, UnknownNameError
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 from coexist.robot.mesh import TriMesh, face_normals, sample_surface_faces
 from coexist.robot.model import RobotModel
+
+if TYPE_CHECKING:
+    from coexist.observer.link_switch_test import LinkSwitchTest
+
+_Found = tuple[float, str, np.ndarray, np.ndarray]  # (cost, link, point, normal)
 
 
 class Refinement(NamedTuple):
@@ -61,6 +66,9 @@ class Refinement(NamedTuple):
         prior_offset_m: distance from the prior (depth-space) point [m].
         cost: the minimised cost [-].
         seconds: wall time of the search [s].
+        link_costs: with a ``switch_test``, the cheapest cost on each link with an admissible
+            point, over all priors, after each link's fine pass [-] (what a
+            :class:`~coexist.observer.LinkSwitchTest` compares); without one, the winner's.
     """
 
     link: str
@@ -71,6 +79,7 @@ class Refinement(NamedTuple):
     prior_offset_m: float
     cost: float
     seconds: float
+    link_costs: Mapping[str, float]
 
 
 #: the residual noise ``sigma_r`` a refiner assumes unless told [Nm]
@@ -274,6 +283,7 @@ class ContactRefiner:
         links: Sequence[str | None],
         stay_on: str | None = None,
         previous: np.ndarray | None = None,
+        switch_test: LinkSwitchTest | None = None,
     ) -> Refinement | None:
         """The cheapest of the refinements from several priors (e.g. the camera's candidates,
         each a prior of its own, with the link it put each on): each is searched as
@@ -281,7 +291,9 @@ class ContactRefiner:
         the link the same contact was on a moment ago (points on other links pay
         ``switch_cost``); None: no such link. ``previous``: (3,) that contact's refined point a
         moment ago, carried with its link to ``q`` (world [m]; the ``track_std_m`` term);
-        None: none.
+        None: none. ``switch_test``: the contact's :class:`~coexist.observer.LinkSwitchTest`,
+        updated with this refinement's ``link_costs``; the point is then the cheapest on the
+        link it keeps (None: on the cheapest link).
 
         Returns:
             The refinement (its ``prior_offset_m`` from its own prior, its ``seconds`` the
@@ -305,25 +317,39 @@ class ContactRefiner:
         track = (prev, self._inv_st2 if previous is not None else 0.0)
         if len(priors) != len(links):
             raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
-        best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+        best: _Found | None = None
         best_prior = np.zeros(3)
+        # per link: the cheapest coarse sample over all priors, and the prior it came from
+        per_link: dict[str, tuple[_Found, np.ndarray, str | None]] = {}
         for prior_in, link in zip(priors, links, strict=True):
             prior = np.asarray(prior_in, dtype=float)
             if prior.shape != (3,) or not np.all(np.isfinite(prior)):
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
             if link is not None and link not in self._coarse:
                 raise UnknownNameError("candidate link", link, self.links)
-            coarse = self._search(q, r, prior, link, self._coarse, None, stay_on, track)
-            if coarse is None:
+            found_on = self._search(q, r, prior, link, self._coarse, None, stay_on, track)
+            if not found_on:
                 continue
-            # the fine samples around the coarse best, on its link
-            reach = (coarse[1], coarse[2], 1.5 * self.spacing)
-            fine = self._search(q, r, prior, link, self._fine, reach, stay_on, track)
-            found = fine if fine is not None and fine[0] <= coarse[0] else coarse
+            for name, f in found_on.items():
+                if name not in per_link or f[0] < per_link[name][0][0]:
+                    per_link[name] = (f, prior, link)
+            coarse = min(found_on.values(), key=lambda f: f[0])
+            found = self._fine_pass(q, r, prior, link, coarse, stay_on, track)
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:
             return None
+        fine_on = {best[1]: (best, best_prior)}
+        if switch_test is not None:
+            # each link's cheapest point after the fine pass around its coarse best: coarse
+            # costs alone differ between links by where their samples happen to fall
+            for name, (coarse, prior, prior_link) in per_link.items():
+                if name != best[1]:
+                    f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track)
+                    fine_on[name] = (f, prior)
+        link_costs = {name: v[0][0] for name, v in fine_on.items()}
+        if switch_test is not None:
+            best, best_prior = fine_on[switch_test.update(link_costs)]
         cost, on, x, normal = best
         J = self.robot.contact_jacobian(q, on, x)
         est = estimate_force(J, r, atol=self.lever_tol_m)
@@ -336,7 +362,24 @@ class ContactRefiner:
             float(np.linalg.norm(x - best_prior)),
             float(cost),
             time.perf_counter() - t0,
+            link_costs,
         )
+
+    def _fine_pass(
+        self,
+        q: np.ndarray,
+        r: np.ndarray,
+        prior: np.ndarray,
+        prior_link: str | None,
+        coarse: _Found,
+        stay_on: str | None,
+        track: tuple[np.ndarray, float],
+    ) -> _Found:
+        """The cheaper of the coarse best and the best fine sample around it, on its link."""
+        reach = (coarse[1], coarse[2], 1.5 * self.spacing)
+        fine = self._search(q, r, prior, prior_link, self._fine, reach, stay_on, track)
+        f = fine.get(coarse[1])
+        return f if f is not None and f[0] <= coarse[0] else coarse
 
     def _search(
         self,
@@ -348,12 +391,13 @@ class ContactRefiner:
         around: tuple[str, np.ndarray, float] | None,
         stay_on: str | None = None,
         track: tuple[np.ndarray, float] = (np.zeros(3), 0.0),
-    ) -> tuple[float, str, np.ndarray, np.ndarray] | None:
-        """(cost, link, point, normal) of the cheapest admissible sample, None if none:
-        within ``radius`` of the prior, or within ``around = (link, centre, reach)``;
-        ``track``: (previous point, 1 / track_std_m^2), the second 0 when there is none."""
+    ) -> dict[str, _Found]:
+        """Per link, (cost, link, point, normal) of its cheapest admissible sample (links
+        without one left out): within ``radius`` of the prior, or within ``around = (link,
+        centre, reach)``; ``track``: (previous point, 1 / track_std_m^2), the second 0 when
+        there is none."""
         prev, inv_st2 = track
-        best: tuple[float, str, np.ndarray, np.ndarray] | None = None
+        best: dict[str, _Found] = {}
         if around is None:
             links, centre, reach = self.links, prior, self.radius
         else:
@@ -388,8 +432,8 @@ class ContactRefiner:
                     inv_st2,
                     self._inv_sa,
                 )
-                if k >= 0 and (best is None or c < best[0]):
-                    best = (float(c), link, R @ s.points[k] + o, R @ s.normals[k])
+                if k >= 0:
+                    best[link] = (float(c), link, R @ s.points[k] + o, R @ s.normals[k])
                 continue
             pw = s.points @ R.T + o
             near = np.einsum("ki,ki->k", pw - centre, pw - centre) < reach**2
@@ -414,6 +458,5 @@ class ContactRefiner:
                 cost = cost + np.where(fn >= 1e-9, ang * ang, 0.0)
             cost = np.where(ok, cost, np.inf)
             k = int(np.argmin(cost))
-            if best is None or cost[k] < best[0]:
-                best = (float(cost[k]), link, pw[k].copy(), nw[k].copy())
+            best[link] = (float(cost[k]), link, pw[k].copy(), nw[k].copy())
         return best

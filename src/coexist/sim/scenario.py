@@ -185,7 +185,7 @@ class LocalizationConfig:
     # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
     residual_refine: bool = True
     refine_prior_std: float = 0.1  # spread of the depth point around the contact [m]
-    refine_radius: float = 0.2  # search radius around the depth point [m]
+    refine_radius: float = 0.45  # search radius around the depth point [m] (docs/scenarios.md)
     # the residual's noise sigma_r [Nm], one value or one per joint; None: the calibration
     # run's residual spread (RMS over the joints) times refine_residual_scale
     refine_residual_std: float | tuple[float, ...] | None = None
@@ -200,6 +200,9 @@ class LocalizationConfig:
     refine_switch_cost: float = 0.0
     # how far the same contact's refined point may move per refinement [m] (0: no such prior)
     refine_track_std: float = 0.0
+    # cumulative cost advantage another link needs before a contact moves to it
+    # (LinkSwitchTest) [-]; 0: the cheapest link at every refinement
+    refine_switch_evidence: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -304,6 +307,7 @@ def _validate(sc: Scenario) -> None:
         ("refine_push_std", "an angle >= 0 [rad] (0: off)"),
         ("refine_track_std", "a finite length >= 0 [m] (0: off)"),
         ("refine_switch_cost", "a finite number >= 0"),
+        ("refine_switch_evidence", "a finite number >= 0 (0: off)"),
     ):
         value = getattr(sc.localization, key)
         if not (math.isfinite(value) and value >= 0):
