@@ -74,12 +74,12 @@ def test_detection_and_task_metrics(paper):
 @pytest.mark.xfail(
     strict=False,
     reason="not met yet; measured here (2-core Xeon): localisation median 1.2 cm, link "
-    "accuracy 93 % (seeds 1 and 2: 94 %, 89 %), force error median 18 % (9 % of the "
-    "observable part: contacts on link 3 give a rank-2 J_c with a 10 cm lever arm); the "
-    "camera's point alone 2.8 cm / 83 %. By phase: the hand on link 3 1.1 cm / 90 % (the "
-    "camera's link 100 %: the refiner puts 10 % of the ticks on link 4, across the elbow); "
-    "the push on link 6 2.2 cm / 70 % (camera 52 %); the push on link 3 3.3 cm / 99 %; the "
-    "box on link 5 0.9 cm / 92 %; the wedge 3.2 cm / 99 %",
+    "accuracy 94.95 % (seeds 1 and 2: 93.9 %, 90.8 %), force error median 16.6 % (8.5 % of "
+    "the observable part: LWR4+ link 3 contacts give a rank-2 J_c, its three shoulder axes "
+    "meeting in one point); the camera's point alone 2.8 cm / 83 %. By phase: the hand on "
+    "link 3 1.1 cm / 90 % (the camera's link 100 %: the refiner puts 10 % of the ticks on "
+    "link 4, across the elbow); the push on link 6 70 % (camera 52 %); the push on link 3 "
+    "99 %; the box on link 5 96 %; the wedge 100 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
     _, m, _ = paper
