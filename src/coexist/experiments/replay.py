@@ -133,10 +133,9 @@ def replay_refinement(
     r = np.asarray(log["r"], dtype=float)
     truth = np.asarray(log["point_true"], dtype=float)
     priors = "cand_point" in log and "cand_link" in log
-    err, ok, derr, dok = [], [], [], []
     out_ticks: list[int] = []
     out_points: list[np.ndarray] = []
-    out_links: list[str] = []
+    out_links: list[str] = []  # "": no link
     if switch_test is not None:  # every refined tick, in order; the test reset between contacts
         switch_test.reset()
         measured = set(ticks.tolist())
@@ -156,22 +155,25 @@ def replay_refinement(
         if switch_test is not None and k not in measured:
             continue
         point, link = (depth[k], link_d) if ref is None else (ref.position, ref.link)
-        true_link = str(log["link_true"][k])
         out_ticks.append(int(k))
         out_points.append(np.asarray(point, dtype=float))
         out_links.append(link or "")
-        err.append(float(np.linalg.norm(point - truth[k])))
-        ok.append(link == true_link)
-        derr.append(float(np.linalg.norm(depth[k] - truth[k])))
-        dok.append(link_d == true_link)
+    idx = np.array(out_ticks, dtype=int)
+    points = np.array(out_points).reshape(-1, 3)
+    true_links = [str(x) for x in log["link_true"][idx]]
+    depth_links = [str(x) for x in log["link_depth"][idx]]
+
+    def right(links: list[str]) -> float:
+        return float(np.mean([x != "" and x == t for x, t in zip(links, true_links, strict=True)]))
+
     return ReplayResult(
-        float(np.median(err)),
-        float(np.mean(ok)),
-        float(np.median(derr)),
-        float(np.mean(dok)),
-        len(err),
+        float(np.median(np.linalg.norm(points - truth[idx], axis=1))),
+        right(out_links),
+        float(np.median(np.linalg.norm(depth[idx] - truth[idx], axis=1))),
+        right(depth_links),
+        int(idx.size),
         time.perf_counter() - t0,
-        np.array(out_ticks, dtype=int),
-        np.array(out_points).reshape(-1, 3),
+        idx,
+        points,
         tuple(out_links),
     )

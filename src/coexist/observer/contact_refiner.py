@@ -319,7 +319,8 @@ class ContactRefiner:
             raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
         best: _Found | None = None
         best_prior = np.zeros(3)
-        # per link: the cheapest coarse sample over all priors, and the prior it came from
+        # for a switch test, per link: the cheapest coarse sample over all priors, and the
+        # prior it came from
         per_link: dict[str, tuple[_Found, np.ndarray, str | None]] = {}
         for prior_in, link in zip(priors, links, strict=True):
             prior = np.asarray(prior_in, dtype=float)
@@ -330,25 +331,26 @@ class ContactRefiner:
             found_on = self._search(q, r, prior, link, self._coarse, None, stay_on, track)
             if not found_on:
                 continue
-            for name, f in found_on.items():
-                if name not in per_link or f[0] < per_link[name][0][0]:
-                    per_link[name] = (f, prior, link)
+            if switch_test is not None:
+                for name, f in found_on.items():
+                    if name not in per_link or f[0] < per_link[name][0][0]:
+                        per_link[name] = (f, prior, link)
             coarse = min(found_on.values(), key=lambda f: f[0])
             found = self._fine_pass(q, r, prior, link, coarse, stay_on, track)
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:
             return None
-        fine_on = {best[1]: (best, best_prior)}
+        link_costs = {best[1]: best[0]}
         if switch_test is not None:
             # each link's cheapest point after the fine pass around its coarse best: coarse
             # costs alone differ between links by where their samples happen to fall
+            fine_on = {best[1]: (best, best_prior)}
             for name, (coarse, prior, prior_link) in per_link.items():
                 if name != best[1]:
                     f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track)
                     fine_on[name] = (f, prior)
-        link_costs = {name: v[0][0] for name, v in fine_on.items()}
-        if switch_test is not None:
+            link_costs = {name: v[0][0] for name, v in fine_on.items()}
             best, best_prior = fine_on[switch_test.update(link_costs)]
         cost, on, x, normal = best
         J = self.robot.contact_jacobian(q, on, x)
