@@ -22,29 +22,45 @@ from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
 
 R, HL = 0.04, 0.06  # the hand: a capsule of radius 4 cm, 12 cm between its cap centres
+BOX = (0.09, 0.07, 0.05)  # the box's half-sizes [m]; it touches with a 18 x 14 cm face
 LINKS = ("link3", "link4", "link5", "link6", "link7")
 
 
-def _hand(spec: mujoco.MjSpec) -> None:
-    b = spec.worldbody.add_body(name="hand", pos=[5, 5, 5], mocap=True)
-    b.add_geom(
-        name="hand",
-        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        size=[R, HL, 0],
-        contype=OBSTACLE_CONTYPE,
-        conaffinity=OBSTACLE_CONAFFINITY,
-    )
+def _obstacle(kind: str):  # type: ignore[no-untyped-def]
+    """A mocap obstacle named "hand" (its z axis is the approach direction): the hand capsule
+    or the box."""
+
+    def build(spec: mujoco.MjSpec) -> None:
+        b = spec.worldbody.add_body(name="hand", pos=[5, 5, 5], mocap=True)
+        b.add_geom(
+            name="hand",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE if kind == "hand" else mujoco.mjtGeom.mjGEOM_BOX,
+            size=[R, HL, 0] if kind == "hand" else list(BOX),
+            contype=OBSTACLE_CONTYPE,
+            conaffinity=OBSTACLE_CONAFFINITY,
+        )
+
+    return build
 
 
 class Scene:
-    """The LWR4+ world with a hand, its Kinect (noise on) and a localizer with a background."""
+    """The LWR4+ world with a hand (or a box), its Kinect (noise on) and a localizer with a
+    background."""
 
-    def __init__(self, rho: float = 0.1) -> None:
+    def __init__(self, rho: float = 0.1, obstacle: str = "hand") -> None:
         self.desc = load_description("lwr4p")
-        self.world = World(self.desc, build_extra=_hand)
+        self.world = World(self.desc, build_extra=_obstacle(obstacle))
+        # the obstacle's centre from its touching end along its axis, its largest half-width,
+        # and how far it may reach below its centre [m]
+        if obstacle == "hand":
+            self.reach, self.extent, self.bottom = R + HL, R, R + HL
+        else:
+            self.reach, self.extent, self.bottom = BOX[2], BOX[0], float(np.linalg.norm(BOX))
         self.cam = self.world.cameras[0]
         self.kinect = SimulatedKinect(self.world, seed=1)
         self.background = self.kinect.background()  # hand far away, robot hidden
+        # the noise-free empty scene (the background has no data beyond the sensor's range)
+        self.empty = self.kinect.exact_depth(hide_robot=True)
         self.loc = ContactLocalizer(self.world.robot, rho=rho)
         self.loc.filter_.set_background(self.background)
         # the ground truth's visibility checks see the real (full, unpadded) meshes: the
@@ -68,7 +84,8 @@ class Scene:
     def place_hand(self, q: np.ndarray, link: str, gap: float, may_hide_robot: bool = True) -> bool:
         """Poke the hand's cap at a visible point of ``link`` along its normal, ``gap`` [m]
         from it (negative: pressed in), seen side-on by the camera; False if none found.
-        ``may_hide_robot=False`` also rejects hands in front of any robot pixel. A hand that
+        ``may_hide_robot=False`` also rejects hands in front of any pixel of the padded robot
+        (the robot as the localizer's filter and distances see it). A hand that
         would sink more than 5 mm into any link (a placement beside a joint can put it inside
         the neighbouring link) is rejected: a hand cannot be inside the arm, and MuJoCo's
         contacts of such an overlap are no ground truth."""
@@ -96,7 +113,7 @@ class Scene:
                 or abs(img.surface[v, u] - cam.project(p[None])[0, 2]) > 0.01
             ):
                 continue  # that point of the link is hidden
-            c = p + n * (R + HL + gap)
+            c = p + n * (self.reach + gap)
             quat = np.zeros(4)
             mujoco.mju_quatZ2Vec(quat, n)
             w.data.mocap_pos[0], w.data.mocap_quat[0] = c, quat
@@ -104,16 +121,17 @@ class Scene:
             hu, hv, hz = cam.project(c[None])[0]
             if not (0 <= hu < 511 and 0 <= hv < 423):
                 continue
-            if abs(self.kinect.exact_depth()[round(hv), round(hu)] - hz) > R + 0.01:
+            if abs(self.kinect.exact_depth()[round(hv), round(hu)] - hz) > self.extent + 0.01:
                 continue  # the hand is hidden behind the robot
-            if c[2] - HL - R < 0.02:
+            if c[2] - self.bottom < 0.02:
                 continue  # in the table
             if self.penetration() > 0.005:
                 continue  # inside the arm
             if not may_hide_robot:
                 alone = self.kinect.exact_depth(hide_robot=True)
-                hand_px = alone < self.background.depth - 0.02
-                if np.any(hand_px & np.isfinite(img.surface) & (alone < img.surface)):
+                hand_px = alone < self.empty - 0.02
+                padded = self.loc.renderer.render(q, cam, surface=False).depth
+                if np.any(hand_px & np.isfinite(padded) & (alone < padded)):
                     continue
             return True
         return False
@@ -165,27 +183,46 @@ def _results(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
     return _RESULTS["contact"]
 
 
+def _box_results() -> tuple[np.ndarray, np.ndarray]:
+    if "box" not in _RESULTS:
+        _RESULTS["box"] = _contact_errors(Scene(obstacle="box"))
+    return _RESULTS["box"]
+
+
 def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
-    # measured here: median 1.0 cm, p95 4.4 cm, link right 95 % (100 configurations; six
-    # more draws of 100 with other seeds: median 0.8-1.1 cm, p95 3.4-4.7 cm, link right
-    # 93-99 %, 94.9 % over all 700)
+    # the issue's bars; measured here: median 1.0 cm, p95 3.0 cm, link right 95 % (100
+    # configurations; six more draws of 100 with other seeds: median 0.8-1.1 cm, p95
+    # 2.6-3.6 cm, link right 93-99 %, 94.9 % over all 700). The link misses are hands on the
+    # flange (link 7) or on a link within a centimetre of its neighbour, whose padding hides
+    # the touched link from the camera: both links' candidates are then at depth-space
+    # distance 0 and the touched one is ranked second
     errors, right = _results(scene)
     assert np.median(errors) <= 0.02
-    assert np.percentile(errors, 90) <= 0.08
-    assert np.mean(right) >= 0.8
+    assert np.percentile(errors, 95) <= 0.04
+    assert np.mean(right) >= 0.95
+
+
+def test_box_contact_point_and_link_against_mujoco() -> None:
+    # measured here: median 3.7 cm, p95 7.6 cm, link right 81 % (two more draws of 100:
+    # 3.7 / 7.7 cm / 84 %, 3.5 / 7.1 cm / 83 %). A face pressed flat on a link hides the
+    # touch: in the image the box's edge runs along the link's side for the box's whole
+    # width, at depth-space distance 0 from the padded link wherever it is, so the camera
+    # tells neither where along the edge nor where round the link the face touches. The
+    # residual (ContactRefiner) tells the runner; the camera alone cannot
+    errors, right = _box_results()
+    assert np.median(errors) <= 0.05
+    assert np.percentile(errors, 95) <= 0.10
+    assert np.mean(right) >= 0.75
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bars not met in every draw: here p95 4.4 cm > 4 cm with link right 95 %; "
-    "six more draws of 100 with other seeds: p95 3.4-4.7 cm (4 of 6 within 4 cm), link right "
-    "93-99 % (94.9 % over all 700). The misses are hands on the flange (link 7) or on a link "
-    "within a centimetre of its neighbour, whose padding hides the touched link from the "
-    "camera: both links' candidates are then at depth-space distance 0 and the touched one "
-    "is ranked second",
+    reason="issue 4 bars not met for a box: median 3.7 cm > 2 cm, p95 7.6 cm > 4 cm, link "
+    "right 81 % < 95 % (see test_box_contact_point_and_link_against_mujoco)",
     strict=False,
 )
-def test_contact_point_meets_the_issue_bars(scene: Scene) -> None:
-    errors, right = _results(scene)
+def test_box_contact_point_meets_the_issue_bars() -> None:
+    errors, right = _box_results()
+    assert np.median(errors) <= 0.02
     assert np.percentile(errors, 95) <= 0.04
     assert np.mean(right) >= 0.95
 
@@ -225,17 +262,19 @@ _DIST: dict[str, np.ndarray] = {}
 
 
 def test_distance_against_mujoco_geom_distance() -> None:
-    # measured here: 87 % within 2 cm (26 of 30); the misses are under-estimates
+    # measured here: 28 of 30 within 2 cm (three more draws of 30: 29, 22, 23); every miss is
+    # an under-estimate
     err = np.abs(_distance_errors())
     assert np.median(err) <= 0.01
     assert np.mean(err <= 0.02) >= 0.7
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bar not met yet: 4 of 30 separations are off by > 2 cm, nearly all "
-    "under-estimates where the hand is nearer the camera than the robot pixel beside it: "
-    "the paper's occlusion rule then lets it reach back to the robot's depth (by design, "
-    "on the safe side)",
+    reason="issue 4 bar not met: 2 of 30 separations are off by > 2 cm (three more draws "
+    "of 30: 1, 8, 7), all under-estimates (-2.1 to -11 cm) where the hand is nearer the "
+    "camera than the robot pixels beside it (by 8 and 24 cm in this draw): the paper's "
+    "occlusion rule then lets it reach back to the robot's depth (by design, on the safe "
+    "side)",
     strict=False,
 )
 def test_distance_meets_the_issue_bar() -> None:
@@ -317,6 +356,9 @@ def test_bad_input_gives_clear_errors_or_no_contact(scene: Scene) -> None:
     q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
     w.set_qpos(q)
     loc = ContactLocalizer(w.robot)
+    for bad_tol in (-0.01, float("nan")):
+        with pytest.raises(InputError, match="direct_tol"):
+            ContactLocalizer(w.robot, direct_tol=bad_tol)
     k = scene.cam.intrinsics
     # all-invalid frames: no contact point, said so
     for bad in (np.zeros(k.shape, np.float32), np.full(k.shape, np.nan, np.float32)):

@@ -152,6 +152,14 @@ class ContactLocalizer:
             third render per frame.
         tie_tol: robot pixels connected to the nearest one whose distance is within this of
             its are one contact patch, averaged into one point [m] (Remark 2).
+        direct_tol: of a patch's pixels, only those whose obstacle, at its measured depth, is
+            within this of the patch's nearest (``direct_distance``) make its point [m]. An
+            obstacle in front of a link is at distance 0 from every pixel it hides (the
+            occlusion rule), but it touches where its visible surface comes nearest; without
+            this the point is the middle of the hidden area. 10 cm: on seven draws of 100
+            hands against MuJoCo's contacts the p95 error went from 3.4-4.7 to 2.6-3.6 cm,
+            medians alike (5 cm: 2.3-3.6 cm, but boxes pressed flat on a link 0.9 cm worse
+            in median, 10 cm: 0.1 cm; ``tests/depth/test_localizer.py``).
         update_threads: CPU threads the numba kernels of :meth:`update` may use (None: numba's
             setting). The multi-rate step is small work run next to a control loop and a
             vision thread: one thread (the default) is faster there than a thread team.
@@ -171,6 +179,7 @@ class ContactLocalizer:
         cell: float = 0.02,
         renderer: VirtualRenderer | None = None,
         tie_tol: float = 0.005,
+        direct_tol: float = 0.1,
         label_surface: bool = False,
         update_threads: int | None = 1,
     ) -> None:
@@ -185,6 +194,9 @@ class ContactLocalizer:
         self.d_th = float(d_th)
         self.fuse_radius = float(fuse_radius)
         self.tie_tol = float(tie_tol)
+        if not direct_tol >= 0:
+            raise InputError(f"direct_tol must be a length >= 0 [m], got {direct_tol}")
+        self.direct_tol = float(direct_tol)
         self.label_surface = bool(label_surface)
         self._tie_radius_px = 40
         self.filter_ = robot_filter or RobotFilter(self.backend)
@@ -449,13 +461,16 @@ class ContactLocalizer:
         dv = v.depth[ys, xs].astype(float)
         df = di.filtered.depth[oy, ox].astype(float)
         p_rob = cam.back_project(xs, ys, dv)
-        p_robot = p_rob.mean(axis=0)
-        # the patch's obstacle points at the depth the occlusion rule gives them
-        p_obst = cam.back_project(ox, oy, np.maximum(df, dv)).mean(axis=0)
-        # the patch's distance without the occlusion rule (ranks candidates of equal distance:
-        # a hand beside a link is near its padded pixels at their depth, one in front is not)
-        o_meas = cam.back_project(ox, oy, df)
-        direct_d = np.linalg.norm(o_meas - p_rob, axis=1).min()
+        # the patch's distances without the occlusion rule: the smallest ranks candidates of
+        # equal distance (a hand beside a link is near its padded pixels at their depth, one
+        # in front is not), and the pixels near it make the point (where the obstacle's
+        # visible surface comes nearest, not the middle of what it hides)
+        direct = np.linalg.norm(cam.back_project(ox, oy, df) - p_rob, axis=1)
+        direct_d = direct.min()
+        near = direct <= direct_d + self.direct_tol
+        p_robot = p_rob[near].mean(axis=0)
+        # the obstacle points at the depth the occlusion rule gives them
+        p_obst = cam.back_project(ox[near], oy[near], np.maximum(df, dv)[near]).mean(axis=0)
         position = self.renderer.surface_point(q, link, p_obst)
         J = self.robot.contact_jacobian(q, link, position)
         return ContactPoint(
