@@ -9,7 +9,9 @@ import pytest
 
 from coexist.experiments.run import run
 from coexist.experiments.runner import run_scenario
+from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import parse_scenario
+from coexist.sim.world import WorldConfig
 
 HAND = {
     "name": "hand",
@@ -86,6 +88,8 @@ def test_outputs_are_written(relax_run):
         "localization.link_accuracy",
         "force.error_n_median",
         "force.rel_error_median",
+        "force.rel_error_true_point_median",
+        "force.rel_error_full_rank_median",
         "task.error_m_max_idle",
         "task.error_m_max_relax",
         "states",
@@ -105,6 +109,8 @@ def test_outputs_are_written(relax_run):
         ("r", (n, 7)),
         ("force_est", (n, 3)),
         ("force_true", (n, 3)),
+        ("force_true_point", (n, 3)),
+        ("force_true_rank", (n,)),
         ("point_est", (n, 3)),
         ("point_true", (n, 3)),
         ("x", (n, 3)),
@@ -124,6 +130,33 @@ def test_outputs_are_written(relax_run):
     assert (out / "fig5.png").stat().st_size > 20_000
     assert (out / "snapshots.png").stat().st_size > 20_000
     assert [s["state"] for s in saved["snapshots"]] == ["relax", "relax", "idle"]
+
+
+def test_force_at_the_true_contact(relax_run):
+    # eq. 5 at the true point: on the LWR4+'s link 3 the three shoulder axes meet in one
+    # point (link 2's origin), so J_c^T has rank 2 there: a force along the line from that
+    # point to the contact moves no joint. The estimate is the truth less that component, up
+    # to the observer's lag and noise
+    out, m = relax_run
+    log = np.load(out / "log.npz")
+    model = RobotModel(load_description("lwr4p"), WorldConfig().base_pose())
+    on3 = log["detected"] & (log["link_true"] == "link3")
+    on3 &= np.linalg.norm(log["force_true"], axis=1) > 5.0
+    assert on3.sum() > 100
+    assert np.all(log["force_true_rank"][on3] == 2)
+    along, seen = [], []
+    for k in np.flatnonzero(on3):
+        u = log["point_true"][k] - model.link_pose(log["q"][k], "link2")[:3, 3]
+        u /= np.linalg.norm(u)
+        f, f_tp = log["force_true"][k], log["force_true_point"][k]
+        along.append(abs(f_tp @ u) / np.linalg.norm(f_tp))
+        seen.append(np.linalg.norm(f - (f @ u) * u - f_tp) / np.linalg.norm(f))
+    assert max(along) < 1e-6
+    # measured 8.9 %: r lags the force by 1/K_I (20 ms) as the hand presses and lets go
+    assert np.median(seen) < 0.15
+    assert m["force.rel_error_true_point_median"] > 0.05  # what the line of action hides
+    assert m["force.full_rank_fraction"] == 0.0  # every touch of this run is on link 3
+    assert m["force.rel_error_full_rank_median"] is None
 
 
 def test_strong_push_aborts_and_resumes():

@@ -23,6 +23,13 @@ Keys (stable; units in the names):
   true force that the contact Jacobian can observe (projections on the observable subspace;
   SPEC section 2: only components outside the null space of ``J_c^T`` are observable, e.g. on
   the LWR4+'s link 3).
+- ``force.rel_error_true_point_median``: the relative error of SPEC eq. 5 evaluated at the
+  true contact (its main link and force-weighted point) with the same residual, on the same
+  ticks: the share of the force error that no localisation removes (unobservable directions,
+  the observer's lag and noise); null for logs without ``force_true_point``.
+- ``force.rel_error_full_rank_median``: ``force.rel_error_median`` over the ticks whose true
+  contact Jacobian has full rank (3 observable force directions, as in the observer's
+  validation on links 4-7), with ``force.full_rank_fraction`` the share of those ticks.
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
   those states [m] (idle: after the first second and away from a resume by 1 s).
 - ``states``: list of ``{t, state}`` at each change of controller state.
@@ -117,6 +124,13 @@ def compute_metrics(
         if n > 1.0:  # the estimate's observable part against the truth's
             Fe = B @ (B.T @ log["force_est"][k])
             obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
+    true_point_rel: list[float] = []
+    full_rank_rel: list[float] = []
+    if "force_true_point" in log:
+        tp = log["force_true_point"][fsel]
+        e_tp = np.linalg.norm(tp - log["force_true"][fsel], axis=1) / f_true[fsel]
+        true_point_rel = list(e_tp[np.isfinite(e_tp)])
+        full_rank_rel = list(frel[log["force_true_rank"][fsel] == 3])
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
     # idle ticks away from the start and from a return to idle (the resume blend)
@@ -150,6 +164,11 @@ def compute_metrics(
         "force.error_n_median": med(ferr),
         "force.rel_error_median": med(frel),
         "force.rel_error_observable_median": med(obs_rel),
+        "force.rel_error_true_point_median": med(true_point_rel),
+        "force.rel_error_full_rank_median": med(full_rank_rel),
+        "force.full_rank_fraction": (
+            len(full_rank_rel) / int(fsel.sum()) if true_point_rel and fsel.any() else None
+        ),
         "force.samples": int(fsel.sum()),
         "task.error_m_max_idle": mx(te[idle]),
         "task.error_m_max_relax": mx(te[relax]),

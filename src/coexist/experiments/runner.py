@@ -45,6 +45,7 @@ from coexist.observer import (
     LinkSwitchTest,
     MomentumObserver,
     Refinement,
+    estimate_force,
     isolate_contact,
 )
 from coexist.observer.contact_refiner import DEFAULT_RESIDUAL_STD_NM
@@ -515,6 +516,15 @@ def run_scenario(
                 link_true = max(by_link, key=by_link.__getitem__)
             else:
                 p_true, link_true = np.full(3, np.nan), ""
+            # eq. 5 at the true contact (its main link, its force-weighted point): the estimate
+            # a perfect localisation would give, for the metrics' share of the force error that
+            # no localisation removes
+            f_true_point, rank_true = np.full(3, np.nan), 0
+            if d.detected and link_true in model.link_names:
+                e_true = estimate_force(
+                    model.contact_jacobian(s.q, link_true, p_true), r, atol=FORCE_LEVER_TOL_M
+                )
+                f_true_point, rank_true = e_true.force, e_true.rank
             # against the true contact nearest to the estimate (a hand on two links at once
             # is one contact, Remark 2: either link and either touch point is right)
             if truth and c_pos is not None:
@@ -536,6 +546,8 @@ def run_scenario(
                 detected=d.detected,
                 force_est=force,
                 force_true=f_true,
+                force_true_point=f_true_point,
+                force_true_rank=rank_true,
                 force_obs_basis=basis,
                 cand_point=cand_point,
                 cand_link=np.array(cand_link),
