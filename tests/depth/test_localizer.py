@@ -192,7 +192,8 @@ def _box_results() -> tuple[np.ndarray, np.ndarray]:
 def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
     # the issue's bars; measured here: median 1.0 cm, p95 3.0 cm, link right 95 % (100
     # configurations; six more draws of 100 with other seeds: median 0.8-1.1 cm, p95
-    # 2.6-3.6 cm, link right 93-99 %, 94.9 % over all 700). The link misses are hands on the
+    # 2.6-3.6 cm, link right 93-99 %, 94.9 % over all 700; these placements with three other
+    # noise seeds: p95 2.7-4.7 cm, link right 92-95 %). The link misses are hands on the
     # flange (link 7) or on a link within a centimetre of its neighbour, whose padding hides
     # the touched link from the camera: both links' candidates are then at depth-space
     # distance 0 and the touched one is ranked second
