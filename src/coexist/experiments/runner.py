@@ -96,7 +96,12 @@ def refine_from_candidates(
     it. (Making the others pay the refiner's ``other_link_cost`` was measured worse: 5.7 against
     3.3 cm in ``lwr4p_front``, the same within a point elsewhere; so was refining from the
     isolated candidate alone whenever it explains all but 10-20 % of the residual: link
-    accuracy 91 -> 83 % in ``lwr4p_front`` over two seeds, the ``paper`` force error 14 -> 17 %.)
+    accuracy 91 -> 83 % in ``lwr4p_front`` over two seeds, the ``paper`` force error 14 -> 17 %;
+    and keeping the isolated candidate's refinement unless another beats it by one cost unit,
+    replayed on seven logs: ``paper`` +1.8, +2.1, +2.4 points of link accuracy, ``panda`` +2.2,
+    ``paper`` with a second camera +2.6, but ``lwr4p_front`` -1.8, -2.4: the near-ties it
+    settles favour the camera's link at a touch's onset in ``paper`` and the other candidate's
+    mid-push in ``lwr4p_front``.)
     ``stay_on``: the link of the same contact at the previous refinement (leaving it costs the
     refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
     refiner's ``track_std_m``); ``switch_test``: the contact's link test (the scenario's
