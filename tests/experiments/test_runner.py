@@ -258,7 +258,14 @@ def test_replaying_the_refinement_on_the_log(relax_run):
     ticks = np.flatnonzero(log["detected"] & ~np.isnan(cand[:, 0, 0]))
     assert ticks.size > 50
     np.testing.assert_array_equal(cand[ticks, 0], log["point_depth"][ticks])  # isolated first
-    again = replay_refinement(log, refiner, min_force_n=-1.0, switch_test=make_switch_test(sc))
+    assert log["cand_distance"].shape == (log["t"].size, 3, 2)
+    again = replay_refinement(
+        log,
+        refiner,
+        min_force_n=-1.0,
+        switch_test=make_switch_test(sc),
+        camera_std_m=sc.localization.refine_camera_std,
+    )
     np.testing.assert_array_equal(again.ticks, ticks)
     assert again.links == tuple(str(x) for x in log["link_est"][ticks])
     np.testing.assert_allclose(again.points, log["point_est"][ticks], atol=1e-9)

@@ -63,6 +63,41 @@ def test_the_cameras_link_breaks_ties(refiner):
         assert ref is not None and ref.link == link
 
 
+def test_prior_costs_weigh_the_priors(refiner):
+    # a force through joint 6's axis: a prior on link 5 and one on link 6 explain it alike,
+    # and the cheaper search wins; a prior cost (the camera's evidence against a candidate)
+    # moves the choice to the other prior, and its cost is in the result's
+    model = refiner.robot
+    sp = sample_surface_point(model, Q, "link6", np.random.default_rng(2))
+    T5 = model.link_pose(Q, "link5")
+    p5 = T5[:3, 3] + 0.5 * (sp.position - T5[:3, 3])  # a point between the two
+    priors, links = [sp.position, p5], ["link6", "link5"]
+    r = np.zeros(model.n)
+    plain = refiner.refine_any(Q, r, priors, links)
+    same = refiner.refine_any(Q, r, priors, links, prior_costs=[0.0, 0.0])
+    assert plain is not None and same is not None
+    assert same.link == plain.link and same.cost == plain.cost
+    against = [50.0, 0.0] if plain.link == "link6" else [0.0, 50.0]
+    moved = refiner.refine_any(Q, r, priors, links, prior_costs=against)
+    assert moved is not None and moved.link != plain.link
+    alone = refiner.refine_any(Q, r, [priors[links.index(moved.link)]], [moved.link])
+    assert alone is not None and moved.cost == pytest.approx(alone.cost)
+    for bad in ([1.0], [1.0, -1.0], [1.0, np.nan]):
+        with pytest.raises(InputError, match="prior_costs"):
+            refiner.refine_any(Q, r, priors, links, prior_costs=bad)
+
+
+def test_camera_prior_costs():
+    from coexist.experiments.runner import camera_prior_costs
+
+    c = camera_prior_costs([0.0, 0.01, 0.0], [0.002, 0.05, 0.002], 0.02)
+    # the best supported candidate pays nothing; the others the squared shortfall
+    np.testing.assert_allclose(c, [0.0, (0.01**2 + 0.048**2) / 0.02**2, 0.0])
+    assert np.all(camera_prior_costs([0.0, 0.01], [0.0, 0.05], 0.0) == 0.0)  # off
+    with pytest.raises(InputError, match="direct distance"):
+        camera_prior_costs([0.0, 0.01], [0.0], 0.02)
+
+
 def test_staying_on_the_contacts_link(refiner):
     # two priors, one per link, where links 5 and 6 explain the residual alike (no residual):
     # the cheaper wins; told the contact was on the other link, the switch cost keeps it there

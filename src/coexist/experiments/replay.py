@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from coexist.errors import InputError
-from coexist.experiments.runner import make_refiner
+from coexist.experiments.runner import camera_prior_costs, make_refiner
 from coexist.observer import ContactRefiner, LinkSwitchTest
 from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import Scenario
@@ -83,6 +83,7 @@ def replay_refinement(
     step: int = 1,
     min_force_n: float = 1.0,
     switch_test: LinkSwitchTest | None = None,
+    camera_std_m: float = 0.0,
 ) -> ReplayResult:
     """Refine the camera's point of every ``step``-th logged tick with a detected contact and
     a true force over ``min_force_n`` [N], and measure both points against the truth.
@@ -98,6 +99,10 @@ def replay_refinement(
         step: replay every ``step``-th eligible tick (>= 1; 1 with a ``switch_test``).
         min_force_n: smallest true contact force a tick needs [N].
         switch_test: the link test to replay with (None: the cheapest link every tick).
+        camera_std_m: the camera's evidence as prior costs (the scenario's
+            ``[localization] refine_camera_std``; :func:`~coexist.experiments.runner.
+            camera_prior_costs`) from the logged ``cand_distance`` [m]; 0, or a log without
+            it: none.
 
     Raises:
         InputError: missing signals, a log of another robot, ``step < 1`` (or > 1 with a
@@ -133,6 +138,7 @@ def replay_refinement(
     r = np.asarray(log["r"], dtype=float)
     truth = np.asarray(log["point_true"], dtype=float)
     priors = "cand_point" in log and "cand_link" in log
+    cam_d = np.asarray(log["cand_distance"], dtype=float) if "cand_distance" in log else None
     out_ticks: list[int] = []
     out_points: list[np.ndarray] = []
     out_links: list[str] = []  # "": no link
@@ -149,7 +155,13 @@ def replay_refinement(
             pts = np.asarray(log["cand_point"][k], dtype=float)
             keep = ~np.isnan(pts[:, 0])
             links = [str(x) or None for x in np.asarray(log["cand_link"][k])[keep]]
-            ref = refiner.refine_any(q[k], r[k], list(pts[keep]), links, switch_test=switch_test)
+            costs = None
+            if cam_d is not None and camera_std_m > 0:
+                dk = cam_d[k][keep]
+                costs = list(camera_prior_costs(dk[:, 0], dk[:, 1], camera_std_m))
+            ref = refiner.refine_any(
+                q[k], r[k], list(pts[keep]), links, switch_test=switch_test, prior_costs=costs
+            )
         else:
             ref = refiner.refine_any(q[k], r[k], [depth[k]], [link_d], switch_test=switch_test)
         if switch_test is not None and k not in measured:

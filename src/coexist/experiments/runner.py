@@ -37,7 +37,7 @@ from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoi
 from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
-from coexist.errors import CoexistError, ConfigError
+from coexist.errors import CoexistError, ConfigError, InputError
 from coexist.experiments.vision import VisionPipeline
 from coexist.observer import (
     CollisionDetector,
@@ -75,6 +75,30 @@ def prior_order(n: int, chosen: int, max_priors: int = REFINE_PRIORS) -> list[in
     return [chosen, *(i for i in range(n) if i != chosen)][:max_priors]
 
 
+def camera_prior_costs(
+    distances: Sequence[float] | np.ndarray,
+    direct_distances: Sequence[float] | np.ndarray,
+    std_m: float,
+) -> np.ndarray:
+    """The camera's evidence against each of its candidates as a prior cost [-] (0 for the
+    best supported): ``(d^2 + (d_direct - min d_direct)^2) / std_m^2`` with ``d`` the
+    depth-space distance [m] (0 once the obstacle reaches the padding) and ``d_direct`` the
+    distance without the occlusion rule [m] (:class:`~coexist.depth.ContactPoint`). Where the
+    residual explains two candidates alike (a force through the axis of the joint between
+    their links), the one the image supports better is the touch; where the camera cannot
+    see the touch, its candidates are all at distance 0 and this cost is about even.
+    ``std_m`` 0: no costs."""
+    d = np.asarray(distances, dtype=float)
+    dd = np.asarray(direct_distances, dtype=float)
+    if d.shape != dd.shape or d.ndim != 1:
+        raise InputError(
+            f"one distance and one direct distance per candidate, got {d.shape}, {dd.shape}"
+        )
+    if std_m <= 0 or d.size == 0:
+        return np.zeros(d.shape)
+    return (d**2 + (dd - dd.min()) ** 2) / std_m**2
+
+
 def refine_from_candidates(
     refiner: ContactRefiner,
     q: np.ndarray,
@@ -86,6 +110,7 @@ def refine_from_candidates(
     stay_on: str | None = None,
     previous: np.ndarray | None = None,
     switch_test: LinkSwitchTest | None = None,
+    camera_costs: Sequence[float] | np.ndarray | None = None,
 ) -> tuple[Refinement | None, float]:
     """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
     camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
@@ -105,10 +130,12 @@ def refine_from_candidates(
     ``stay_on``: the link of the same contact at the previous refinement (leaving it costs the
     refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
     refiner's ``track_std_m``); ``switch_test``: the contact's link test (the scenario's
-    ``refine_switch_evidence``), updated by the refinement."""
+    ``refine_switch_evidence``), updated by the refinement; ``camera_costs``: one prior cost
+    per candidate (:func:`camera_prior_costs`; None: none)."""
     order = prior_order(len(points), chosen, max_priors)
     pts, lks = [points[i] for i in order], [links[i] for i in order]
-    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous, switch_test)
+    costs = None if camera_costs is None else [float(camera_costs[i]) for i in order]
+    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous, switch_test, costs)
     return ref, 0.0 if ref is None else ref.seconds
 
 
@@ -444,6 +471,9 @@ def run_scenario(
             # the priors the refinement starts from, as refine_from_candidates orders them
             cand_point = np.full((REFINE_PRIORS, 3), np.nan)
             cand_link = [""] * REFINE_PRIORS
+            # the camera's evidence for each prior: depth-space distance and the distance
+            # without the occlusion rule (ContactPoint.distance, .direct_distance) [m]
+            cand_dist = np.full((REFINE_PRIORS, 2), np.nan)
             c_link = depth_link = last_points[0].link if last_points else None
             c_pos = depth_pos = None
             point_t = last_point_t
@@ -464,6 +494,7 @@ def run_scenario(
                 iso = isolate_contact(Js, r, atol=FORCE_LEVER_TOL_M)
                 for j, i in enumerate(prior_order(len(now), iso.chosen)):
                     cand_point[j], cand_link[j] = now[i], last_points[i].link
+                    cand_dist[j] = last_points[i].distance, last_points[i].direct_distance
                 c_link = depth_link = last_points[iso.chosen].link
                 c_pos = depth_pos = now[iso.chosen]
                 est = iso.estimate
@@ -474,6 +505,11 @@ def run_scenario(
                     prev = None
                     if stay_link is not None:  # the material point, where it is now
                         prev = _to_world(model, s.q, stay_link, stay_local)
+                    cam_costs = camera_prior_costs(
+                        [p.distance for p in last_points],
+                        [p.direct_distance for p in last_points],
+                        lc.refine_camera_std,
+                    )
                     ref, spent = refine_from_candidates(
                         refiner,
                         s.q,
@@ -484,6 +520,7 @@ def run_scenario(
                         stay_on=stay_link,
                         previous=prev,
                         switch_test=switch_test,
+                        camera_costs=cam_costs,
                     )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3
@@ -556,6 +593,7 @@ def run_scenario(
                 force_obs_basis=basis,
                 cand_point=cand_point,
                 cand_link=np.array(cand_link),
+                cand_distance=cand_dist,
                 point_est=c_pos if c_pos is not None else np.full(3, np.nan),
                 link_est=c_link if c_link is not None else "",
                 point_depth=depth_pos if depth_pos is not None else np.full(3, np.nan),

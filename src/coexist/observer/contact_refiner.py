@@ -64,7 +64,7 @@ class Refinement(NamedTuple):
         estimate: the force at ``position`` (SPEC eq. 5, truncated SVD).
         unexplained_nm: norm of the residual the point's ``J_c^T`` leaves unexplained [Nm].
         prior_offset_m: distance from the prior (depth-space) point [m].
-        cost: the minimised cost [-].
+        cost: the minimised cost, its prior's ``prior_costs`` included [-].
         seconds: wall time of the search [s].
         link_costs: with a ``switch_test``, the cheapest cost on each link with an admissible
             point, over all priors, after each link's fine pass [-] (what a
@@ -84,6 +84,11 @@ class Refinement(NamedTuple):
 
 #: the residual noise ``sigma_r`` a refiner assumes unless told [Nm]
 DEFAULT_RESIDUAL_STD_NM = 0.2
+
+
+def _plus(found: _Found, extra: float) -> _Found:
+    """``found`` with ``extra`` added to its cost."""
+    return (found[0] + extra, found[1], found[2], found[3]) if extra else found
 
 
 def _fast_kernels():  # type: ignore[no-untyped-def]
@@ -284,10 +289,14 @@ class ContactRefiner:
         stay_on: str | None = None,
         previous: np.ndarray | None = None,
         switch_test: LinkSwitchTest | None = None,
+        prior_costs: Sequence[float] | None = None,
     ) -> Refinement | None:
         """The cheapest of the refinements from several priors (e.g. the camera's candidates,
         each a prior of its own, with the link it put each on): each is searched as
-        :meth:`refine` searches one, and only the winner's force is estimated. ``stay_on``:
+        :meth:`refine` searches one, and only the winner's force is estimated.
+        ``prior_costs``: one cost per prior added to every point searched from it [-] (how
+        much less the evidence behind that prior says a touch is there, e.g.
+        :func:`~coexist.experiments.runner.camera_prior_costs`); None: none. ``stay_on``:
         the link the same contact was on a moment ago (points on other links pay
         ``switch_cost``); None: no such link. ``previous``: (3,) that contact's refined point a
         moment ago, carried with its link to ``q`` (world [m]; the ``track_std_m`` term);
@@ -317,12 +326,20 @@ class ContactRefiner:
         track = (prev, self._inv_st2 if previous is not None else 0.0)
         if len(priors) != len(links):
             raise InputError(f"{len(priors)} priors but {len(links)} links: give one per prior")
+        extras = np.zeros(len(priors))
+        if prior_costs is not None:
+            extras = np.asarray(prior_costs, dtype=float)
+            if extras.shape != (len(priors),) or not np.all(np.isfinite(extras) & (extras >= 0)):
+                raise InputError(
+                    f"prior_costs must be one finite cost >= 0 per prior ({len(priors)}), "
+                    f"got {prior_costs}"
+                )
         best: _Found | None = None
         best_prior = np.zeros(3)
         # for a switch test, per link: the cheapest coarse sample over all priors, and the
         # prior it came from
-        per_link: dict[str, tuple[_Found, np.ndarray, str | None]] = {}
-        for prior_in, link in zip(priors, links, strict=True):
+        per_link: dict[str, tuple[_Found, np.ndarray, str | None, float]] = {}
+        for prior_in, link, extra in zip(priors, links, extras.tolist(), strict=True):
             prior = np.asarray(prior_in, dtype=float)
             if prior.shape != (3,) or not np.all(np.isfinite(prior)):
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
@@ -333,10 +350,11 @@ class ContactRefiner:
                 continue
             if switch_test is not None:
                 for name, f in found_on.items():
-                    if name not in per_link or f[0] < per_link[name][0][0]:
-                        per_link[name] = (f, prior, link)
+                    held = per_link.get(name)
+                    if held is None or f[0] + extra < held[0][0] + held[3]:
+                        per_link[name] = (f, prior, link, extra)
             coarse = min(found_on.values(), key=lambda f: f[0])
-            found = self._fine_pass(q, r, prior, link, coarse, stay_on, track)
+            found = _plus(self._fine_pass(q, r, prior, link, coarse, stay_on, track), extra)
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:
@@ -346,10 +364,10 @@ class ContactRefiner:
             # each link's cheapest point after the fine pass around its coarse best: coarse
             # costs alone differ between links by where their samples happen to fall
             fine_on = {best[1]: (best, best_prior)}
-            for name, (coarse, prior, prior_link) in per_link.items():
+            for name, (coarse, prior, prior_link, extra) in per_link.items():
                 if name != best[1]:
                     f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track)
-                    fine_on[name] = (f, prior)
+                    fine_on[name] = (_plus(f, extra), prior)
             link_costs = {name: v[0][0] for name, v in fine_on.items()}
             best, best_prior = fine_on[switch_test.update(link_costs)]
         cost, on, x, normal = best

@@ -203,6 +203,10 @@ class LocalizationConfig:
     # cumulative cost advantage another link needs before a contact moves to it
     # (LinkSwitchTest) [-]; 0: the cheapest link at every refinement
     refine_switch_evidence: float = 0.0
+    # the camera's evidence for each of its candidates as a prior cost [m] (0: off): a
+    # candidate pays (d^2 + (d_direct - min d_direct)^2) / std^2, d its depth-space distance,
+    # d_direct the one without the occlusion rule (docs/scenarios.md)
+    refine_camera_std: float = 0.03
 
 
 @dataclass(frozen=True)
@@ -308,6 +312,7 @@ def _validate(sc: Scenario) -> None:
         ("refine_track_std", "a finite length >= 0 [m] (0: off)"),
         ("refine_switch_cost", "a finite number >= 0"),
         ("refine_switch_evidence", "a finite number >= 0 (0: off)"),
+        ("refine_camera_std", "a finite length >= 0 [m] (0: off)"),
     ):
         value = getattr(sc.localization, key)
         if not (math.isfinite(value) and value >= 0):
