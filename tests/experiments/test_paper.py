@@ -74,12 +74,12 @@ def test_detection_and_task_metrics(paper):
 @pytest.mark.xfail(
     strict=False,
     reason="not met yet; measured here (2-core Xeon): localisation median 1.4 cm, link "
-    "accuracy 94.6 % (seeds 1 and 2: 93.6 %, 95.2 %), force error median 13.0 % (19.0 %, "
-    "12.0 %). SPEC eq. 5 at the true contact gives 7.6 % (18.6 %, 8.0 %): LWR4+ link 3 "
+    "accuracy 94.9 % (seeds 1 and 2: 94.9 %, 97.0 %), force error median 12.6 % (15.3 %, "
+    "15.0 %). SPEC eq. 5 at the true contact gives 7.6 % (13.0 %, 13.6 %): LWR4+ link 3 "
     "contacts give a rank-2 J_c, its three shoulder axes meeting in one point; on the "
     "full-rank ticks the estimate is at 3.6 %. By phase, link touched: the hand on link 3 "
-    "99.9 %; the push on link 6 86 % (the camera's 55 %); the push on link 3 99.7 %; the box "
-    "88 % (it also touches link 2, no candidate, and link 6 as the arm yields); the wedge "
+    "99.9 %; the push on link 6 87 % (the camera's 56 %); the push on link 3 100 %; the box "
+    "89 % (it also touches link 2, no candidate, and link 6 as the arm yields); the wedge "
     "100 %",
 )
 def test_localization_and_force_metrics_meet_the_bars(paper):
@@ -91,7 +91,7 @@ def test_localization_and_force_metrics_meet_the_bars(paper):
 
 def test_force_on_full_rank_contacts(paper):
     # the observer's bar where J_c has full rank (links 5-6 here), in the closed loop:
-    # measured 3.6 % over 42 % of the force ticks (seeds 1, 2: 3.6 %, 3.3 %)
+    # measured 3.6 % over 42 % of the force ticks (seeds 1, 2: 3.3 %, 2.9 %)
     _, m, _ = paper
     assert m["force.rel_error_full_rank_median"] <= 0.10
     assert 0.2 < m["force.full_rank_fraction"] < 0.8

@@ -248,7 +248,10 @@ def test_replaying_the_refinement_on_the_log(relax_run):
     assert res.link_accuracy >= 0.9
     assert res.error_m_median <= res.depth_error_m_median + 0.005
     deaf = replay_refinement(log, scenario_refiner(sc, residual_std_nm=1e6), step=4)
-    assert abs(deaf.error_m_median - deaf.depth_error_m_median) < 0.006  # the 5 mm samples
+    # a refiner deaf to the residual keeps the camera's point, up to its 5 mm fine samples
+    offsets = np.linalg.norm(deaf.points - log["point_depth"][deaf.ticks], axis=1)
+    assert np.median(offsets) < 0.005, np.median(offsets)
+    assert abs(deaf.error_m_median - deaf.depth_error_m_median) < 0.01
     assert deaf.depth_error_m_median == res.depth_error_m_median
     # the log holds the priors the run refined from: replayed in order with the run's
     # settings (its link test included), they give the run's points at every refined tick

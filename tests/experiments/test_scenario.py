@@ -80,6 +80,14 @@ def test_builtin_paper_scenario_has_the_papers_events():
             {"localization": {"refine_switch_cost": -1}},
             r"localization.refine_switch_cost: must be a finite number >= 0",
         ),
+        (
+            {"localization": {"refine_other_link_cost": -1}},
+            r"localization.refine_other_link_cost: must be a finite number >= 0",
+        ),
+        (
+            {"localization": {"refine_camera_std": float("nan")}},
+            r"localization.refine_camera_std: must be a finite length >= 0",
+        ),
         ({"localization": {"cell": 0.1}}, r"localization.cell: .* small against the padding"),
     ],
 )

@@ -340,6 +340,7 @@ def make_refiner(
         "push_std_rad": lc.refine_push_std,
         "spacing": lc.refine_spacing,
         "switch_cost": lc.refine_switch_cost,
+        "other_link_cost": lc.refine_other_link_cost,
         "track_std_m": lc.refine_track_std,
     }
     kwargs.update(overrides)

@@ -196,6 +196,9 @@ class LocalizationConfig:
     # spread of that angle [rad] (0: no such prior)
     refine_push_std: float = 0.0
     refine_spacing: float = 0.02  # the refiner's coarse surface samples, this far apart [m]
+    # what a point on another link than its prior's costs the refinement [-] (the refiner's
+    # own default is 4; docs/scenarios.md)
+    refine_other_link_cost: float = 1.0
     # what leaving the link of the same contact a tick ago costs the refinement [-]
     refine_switch_cost: float = 0.0
     # how far the same contact's refined point may move per refinement [m] (0: no such prior)
@@ -311,6 +314,7 @@ def _validate(sc: Scenario) -> None:
         ("refine_push_std", "an angle >= 0 [rad] (0: off)"),
         ("refine_track_std", "a finite length >= 0 [m] (0: off)"),
         ("refine_switch_cost", "a finite number >= 0"),
+        ("refine_other_link_cost", "a finite number >= 0"),
         ("refine_switch_evidence", "a finite number >= 0 (0: off)"),
         ("refine_camera_std", "a finite length >= 0 [m] (0: off)"),
     ):
