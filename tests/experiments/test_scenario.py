@@ -8,6 +8,15 @@ from coexist.errors import ConfigError
 from coexist.sim.scenario import builtin_scenarios, load_scenario, parse_scenario
 
 
+def test_builtin_paper_2cams_is_paper_with_a_second_camera():
+    assert "paper_2cams" in builtin_scenarios()
+    one, two = load_scenario("paper"), load_scenario("paper_2cams")
+    assert [c.name for c in two.cameras] == ["kinect", "kinect2"]
+    assert two.cameras[0] == one.cameras[0]
+    assert two.pushers == one.pushers and two.task == one.task and two.robot == one.robot
+    assert two.duration == one.duration and two.seed == one.seed
+
+
 def test_builtin_paper_scenario_has_the_papers_events():
     assert "paper" in builtin_scenarios()
     sc = load_scenario("paper")
