@@ -126,7 +126,8 @@ def compute_metrics(
             obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
     true_point_rel: list[float] = []
     full_rank_rel: list[float] = []
-    if "force_true_point" in log:
+    has_true_point = "force_true_point" in log  # logs from before it was recorded lack it
+    if has_true_point:
         tp = log["force_true_point"][fsel]
         e_tp = np.linalg.norm(tp - log["force_true"][fsel], axis=1) / f_true[fsel]
         true_point_rel = list(e_tp[np.isfinite(e_tp)])
@@ -168,7 +169,7 @@ def compute_metrics(
         "force.rel_error_full_rank_median": med(full_rank_rel),
         "force.full_rank_fraction": (
             len(full_rank_rel) / int(fsel.sum())
-            if "force_true_point" in log and fsel.any()
+            if has_true_point and fsel.any()
             else None
         ),
         "force.samples": int(fsel.sum()),
