@@ -168,9 +168,7 @@ def compute_metrics(
         "force.rel_error_true_point_median": med(true_point_rel),
         "force.rel_error_full_rank_median": med(full_rank_rel),
         "force.full_rank_fraction": (
-            len(full_rank_rel) / int(fsel.sum())
-            if has_true_point and fsel.any()
-            else None
+            len(full_rank_rel) / int(fsel.sum()) if has_true_point and fsel.any() else None
         ),
         "force.samples": int(fsel.sum()),
         "task.error_m_max_idle": mx(te[idle]),
