@@ -179,6 +179,24 @@ def test_same_seed_same_run():
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
 
 
+def test_localizing_only_during_a_contact_changes_nothing_the_system_uses():
+    push = _push("link3", 2.5, 3.5, 12.0)
+    logs = {
+        when: run_scenario(_scenario([push], 4.0, localization={"when": when}), progress=False).log
+        for when in ("contact", "always")
+    }
+    a, b = logs["contact"], logs["always"]
+    det = a["detected"].astype(bool)
+    assert det.sum() > 20 and not det.all()
+    for key in ("q", "dq_cmd", "r", "force_est", "state", "task_error"):
+        np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+    for key in ("point_est", "link_est", "cand_point"):  # what a detected contact gets
+        np.testing.assert_array_equal(a[key][det], b[key][det], err_msg=key)
+    # "always" also estimates before the touch (the robot-obstacle distance), "contact" not
+    assert np.isfinite(b["min_distance"][~det]).any()
+    assert np.isnan(a["min_distance"][~det]).all()
+
+
 def test_refinement_starts_from_every_near_candidate():
     """The camera's candidates are priors of their own: a touch the isolated candidate is far
     from is found from another one near it; the cheapest refinement wins."""

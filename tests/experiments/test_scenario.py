@@ -73,6 +73,10 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ),
         ({"localization": {"cell": -0.01}}, r"localization.cell: must be >= 0 \[m\]"),
         (
+            {"localization": {"when": "sometimes"}},
+            r"localization.when: 'sometimes' unknown; choose from \('contact', 'always'\)",
+        ),
+        (
             {"localization": {"refine_min_push_cos": 1.5}},
             r"localization.refine_min_push_cos: must be a cosine in \[-1, 1\]",
         ),

@@ -3,7 +3,9 @@
 Rates (paper Sec. V): physics 1 kHz; observer, force estimation and control 200 Hz; depth frames
 at the camera rate (Kinect V2: 30 Hz), each filtered at the joint configuration of its own
 timestamp (joint history); contact point estimation at ``localization.rate_hz`` (>= 170 Hz),
-re-rendering the virtual robot at the current ``q`` against the last filtered frame.
+re-rendering the virtual robot at the current ``q`` against the last filtered frame, while the
+residual detects a contact (``localization.when = "contact"``, the default) or at every tick
+(``"always"``: also the robot-obstacle distance before a touch).
 
 Contact point (each control period while the residual detects a contact): the localizer's
 candidates, carried by their links to the current ``q``; the one whose ``J_c^T`` explains the
@@ -457,7 +459,9 @@ def run_scenario(
                 if switch_test is not None:
                     switch_test.reset()
             loc = None
-            if s.t + 1e-9 >= next_loc and localizer.filtered_frames:
+            if not (d.detected or lc.when == "always"):
+                last_points, last_local = (), []  # nothing stale once the contact is over
+            elif s.t + 1e-9 >= next_loc and localizer.filtered_frames:
                 next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
                 loc = localizer.update(s.q)
                 contact_ms.append(loc.timings.total * 1e3)

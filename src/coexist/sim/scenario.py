@@ -177,6 +177,10 @@ class LocalizationConfig:
     """``[localization]``: depth-space contact localisation."""
 
     rate_hz: float = 200.0  # contact point estimation rate (paper: about 170 Hz)
+    # when the contact point is estimated: "contact" while the residual detects a contact (all
+    # that the controller and the force estimate use), "always" at every tick of rate_hz (also
+    # the robot-obstacle distance before a touch; about twice the main loop's vision cost)
+    when: str = "contact"
     rho: float = 0.10  # surveillance cube half-size [m]
     padding: float = 0.03  # enlargement of the virtual robot [m]
     cell: float = 0.02  # vertex-clustering cell of the rendered padded meshes [m] (0: full)
@@ -276,6 +280,7 @@ class Scenario:
 
 TASK_TYPES = ("hexagon", "waypoints", "point_to_point")
 SHAPES = ("sphere", "capsule", "box")
+LOCALIZE_WHEN = ("contact", "always")
 
 
 def _validate(sc: Scenario) -> None:
@@ -301,6 +306,10 @@ def _validate(sc: Scenario) -> None:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
+    if sc.localization.when not in LOCALIZE_WHEN:
+        raise ConfigError(
+            f"localization.when: {sc.localization.when!r} unknown; choose from {LOCALIZE_WHEN}"
+        )
     for key in ("refine_prior_std", "refine_radius", "refine_spacing"):
         if not getattr(sc.localization, key) > 0:
             raise ConfigError(f"localization.{key}: must be > 0 [m]")
