@@ -308,3 +308,34 @@ def test_serial_and_parallel_builds_of_the_distances_agree() -> None:
     assert np.isfinite(out[0][0]).any()
     np.testing.assert_array_equal(out[0][0], out[1][0])
     np.testing.assert_array_equal(out[0][1], out[1][1])
+
+
+def test_region_kernels_match_scipy() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        h, w = rng.integers(1, 30, 2)
+        mask = rng.random((h, w)) < rng.uniform(0.2, 0.8)
+        ids = rng.integers(0, 3, (h, w)).astype(np.int16)
+        # ties on purpose: the first minimum in raster order must win in both
+        dist = np.round(rng.random((h, w)), 1).astype(np.float32)
+        big = np.zeros((h + 4, w + 6), np.float32)  # a window of a larger image (strided)
+        big[2 : 2 + h, 3 : 3 + w] = dist
+        view = big[2 : 2 + h, 3 : 3 + w]
+        want = K.region_minima(mask, ids, view)
+        np.testing.assert_array_equal(numba_kernels.region_minima(mask, ids, view), want)
+        assert len(want) >= (1 if mask.any() else 0)
+        for y, x in zip(*np.nonzero(mask), strict=True):
+            if (y * w + x) % 7:  # a sample of seeds
+                continue
+            ry, rx = K.patch(mask, int(y), int(x))
+            gy, gx = numba_kernels.patch(mask, int(y), int(x))
+            np.testing.assert_array_equal(gy, ry)
+            np.testing.assert_array_equal(gx, rx)
+            assert (int(y), int(x)) in set(zip(ry.tolist(), rx.tolist(), strict=True))
+    # an 8-connected diagonal is one region; two blobs are two, in raster order
+    m = np.eye(5, dtype=bool)
+    m[0, 4] = True
+    d = np.arange(25, dtype=np.float32).reshape(5, 5)[::-1].copy()
+    np.testing.assert_array_equal(
+        numba_kernels.region_minima(m, np.zeros((5, 5), np.int16), d), [24, 4]
+    )

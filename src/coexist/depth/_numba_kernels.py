@@ -1,7 +1,8 @@
 """The numba CPU kernels: the NumPy reference's arithmetic, parallel over image bands and rows.
 
-Each call runs on a team of :func:`team_size` threads (half of numba's by default, as the
-pipeline calls kernels from two threads at once).
+Each call runs on a team of :func:`team_size` threads (all of numba's by default; a caller
+that runs kernels from two threads at once, as the runner's vision thread beside its control
+loop, lowers its own threads' count with :func:`_team`, which nested calls keep).
 
 Every kernel computes what its twin in :mod:`coexist.depth._numpy_kernels` computes, with the
 same float64 expressions in the same order, so results match (tested); the one exception, the
@@ -38,14 +39,20 @@ _SCATTER = 7919
 
 
 def team_size() -> int:
-    """Threads one kernel call may use: ``COEXIST_NUMBA_THREADS`` when set, else half of numba's
-    threads (at least 1). The pipeline runs two kernel-calling threads at once (vision, and
-    localisation next to the control loop): two thread teams on all cores would oversubscribe
-    them, and OpenMP teams spin while they wait."""
+    """Threads one kernel call may use: ``COEXIST_NUMBA_THREADS`` when set, else all of
+    numba's threads (at least 1). A program that calls kernels from two threads at once (the
+    runner: vision, and localisation next to the control loop) gives each a smaller team
+    with :func:`_team` (two teams on all cores would oversubscribe them, and OpenMP teams
+    spin while they wait): a kernel never raises its thread's count."""
     env = os.environ.get("COEXIST_NUMBA_THREADS", "").strip()
     if env:
         return max(1, int(env))
-    return max(1, int(getattr(nb.config, "NUMBA_NUM_THREADS", 1)) // 2)
+    return max(1, int(getattr(nb.config, "NUMBA_NUM_THREADS", 1)))
+
+
+def shared_team_size() -> int:
+    """Threads for each of two threads that call kernels at once: half of :func:`team_size`."""
+    return max(1, team_size() // 2)
 
 
 @contextmanager
@@ -780,4 +787,67 @@ def closest_on_mesh(p, tris, centre, radius):  # type: ignore[no-untyped-def]
         if dd < best:
             best = dd
             out[0], out[1], out[2] = q[0], q[1], q[2]
+    return out
+
+
+@_jit()
+def _grow(mask, ids, lab, label, y, x, queue):  # type: ignore[no-untyped-def]
+    """Give ``label`` to the 8-connected pixels of ``mask`` with the id of ``(y, x)`` that
+    reach it (breadth first); returns how many, their flat indices in ``queue``."""
+    h, w = mask.shape
+    k = ids[y, x]
+    lab[y, x] = label
+    queue[0] = y * w + x
+    head, n = 0, 1
+    while head < n:
+        cy, cx = divmod(queue[head], w)
+        head += 1
+        for ny in range(max(cy - 1, 0), min(cy + 2, h)):
+            for nx in range(max(cx - 1, 0), min(cx + 2, w)):
+                if mask[ny, nx] and lab[ny, nx] == 0 and ids[ny, nx] == k:
+                    lab[ny, nx] = label
+                    queue[n] = ny * w + nx
+                    n += 1
+    return n
+
+
+@_jit()
+def patch(mask, y, x):  # type: ignore[no-untyped-def]
+    """:func:`coexist.depth._numpy_kernels.patch`: a flood fill from the seed, sorted."""
+    h, w = mask.shape
+    lab = np.zeros((h, w), np.int32)
+    queue = np.empty(h * w, np.int64)
+    n = _grow(mask, np.zeros((h, w), np.int8), lab, 1, y, x, queue)
+    flat = np.sort(queue[:n])
+    return flat // w, flat % w
+
+
+@_jit()
+def region_minima(mask, ids, dist):  # type: ignore[no-untyped-def]
+    """:func:`coexist.depth._numpy_kernels.region_minima`: regions flood-filled in raster
+    order (SciPy's label order), each one's first minimum, then ordered by id (stable)."""
+    h, w = mask.shape
+    lab = np.zeros((h, w), np.int32)
+    queue = np.empty(h * w, np.int64)
+    best_at = []
+    region_id = []
+    label = 0
+    for y in range(h):
+        for x in range(w):
+            if not mask[y, x] or lab[y, x] != 0:
+                continue
+            label += 1
+            n = _grow(mask, ids, lab, label, y, x, queue)
+            flat = np.sort(queue[:n])
+            j = flat[0]
+            for i in range(1, n):  # the first minimum in raster order, as np.argmin
+                f = flat[i]
+                if dist[f // w, f % w] < dist[j // w, j % w]:
+                    j = f
+            best_at.append(j)
+            region_id.append(ids[y, x])
+    out = np.empty(len(best_at), np.int64)
+    order = np.argsort(np.array(region_id, dtype=np.int64), kind="mergesort")
+    for i in range(len(order)):
+        out[i] = best_at[order[i]]
     return out

@@ -229,3 +229,27 @@ def distances(
         ky, kx = divmod(k, xb - xa + 1)
         arg[y, x] = (ya + ky) * w + xa + kx
     return dist, arg
+
+
+def patch(mask: np.ndarray, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels ``(rows, cols)`` of the 8-connected region of the (H, W) bool ``mask`` holding
+    the pixel ``(y, x)`` (which must be in it), in raster order."""
+    from scipy import ndimage
+
+    lab, _ = ndimage.label(mask, structure=np.ones((3, 3), bool))
+    ys, xs = np.nonzero(lab == lab[y, x])
+    return ys, xs
+
+
+def region_minima(mask: np.ndarray, ids: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """Flat indices (into the (H, W) window) of the first minimum of ``dist`` in each
+    8-connected region of the ``mask`` pixels of one id: ids in increasing order, the regions
+    of an id in the raster order of their first pixel (SciPy's labels)."""
+    from scipy import ndimage
+
+    out = []
+    for k in np.unique(ids[mask]):
+        lab, n = ndimage.label(mask & (ids == k), structure=np.ones((3, 3), bool))
+        for r in range(1, n + 1):
+            out.append(int(np.argmin(np.where(lab == r, dist, np.inf))))
+    return np.array(out, dtype=np.int64)

@@ -152,7 +152,12 @@ class Camera:
         """(N, 3) world points of pixels ``(u, v)`` [px] at ``depth`` [m] (eq. 9)."""
         k = self.intrinsics
         d = np.asarray(depth, dtype=float).reshape(-1)
-        x = (np.asarray(u, dtype=float).reshape(-1) - k.cx) * d / k.fx
-        y = (np.asarray(v, dtype=float).reshape(-1) - k.cy) * d / k.fy
-        pc = np.column_stack([x, y, d])
+        pc = np.empty((d.shape[0], 3))  # (np.column_stack's overhead dominates small sets)
+        np.subtract(np.asarray(u, dtype=float).reshape(-1), k.cx, out=pc[:, 0])
+        pc[:, 0] *= d
+        pc[:, 0] /= k.fx
+        np.subtract(np.asarray(v, dtype=float).reshape(-1), k.cy, out=pc[:, 1])
+        pc[:, 1] *= d
+        pc[:, 1] /= k.fy
+        pc[:, 2] = d
         return pc @ self.pose[:3, :3].T + self.pose[:3, 3]

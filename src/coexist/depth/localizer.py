@@ -25,6 +25,7 @@ valid depth data, no frame filtered yet).
 from __future__ import annotations
 
 import time
+import types
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -415,8 +416,6 @@ class ContactLocalizer:
     ) -> list[int]:
         """Flat index of the nearest pixel of each connected under-threshold region per link
         (``box``: rows y0..y1, columns x0..x1 holding every pixel under the threshold)."""
-        from scipy import ndimage
-
         if box is None:
             box = _summary(di, self.d_th)[2]
         dsub, _, y0, x0 = di.window(*box)
@@ -425,28 +424,21 @@ class ContactLocalizer:
         ids = di.virtual.link_id[y0:y1, x0:x1]
         w = di.shape[1]
         out = []
-        for k in np.unique(ids[sub]):
-            lab, n = ndimage.label(sub & (ids == k), structure=np.ones((3, 3), bool))
-            for r in range(1, n + 1):
-                m = lab == r
-                j = int(np.argmin(np.where(m, dsub, np.inf)))
-                jy, jx = divmod(j, x1 - x0)
-                out.append(int((y0 + jy) * w + x0 + jx))
+        for j in _region_kernels().region_minima(sub, ids, dsub):
+            jy, jx = divmod(int(j), x1 - x0)
+            out.append(int((y0 + jy) * w + x0 + jx))
         return out
 
     def _tie_region(self, di: DistanceImage, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
         """Pixels (rows, cols) of the seed's link connected to it with distance within
         ``tie_tol`` of the seed's: a surface contact (a hand) gives a patch of near-equal
         distances, treated as one point (Remark 2)."""
-        from scipy import ndimage
-
         r = self._tie_radius_px
         dsub, _, y0, x0 = di.window(y - r, y + r, x - r, x + r)
         y1, x1 = y0 + dsub.shape[0], x0 + dsub.shape[1]
         sub = dsub <= di.distance_at(y, x) + self.tie_tol
         sub &= di.virtual.link_id[y0:y1, x0:x1] == di.virtual.link_id[y, x]
-        lab, _ = ndimage.label(sub, structure=np.ones((3, 3), bool))
-        ys, xs = np.nonzero(lab == lab[y - y0, x - x0])
+        ys, xs = _region_kernels().patch(sub, y - y0, x - x0)
         return ys + y0, xs + x0
 
     def _point(self, q: np.ndarray, di: DistanceImage, flat: int) -> ContactPoint:
@@ -498,6 +490,13 @@ class ContactLocalizer:
                 continue
             kept.append(c)
         return tuple(kept)
+
+
+def _region_kernels() -> types.ModuleType:
+    """The connected-region kernels: numba's when installed, else the SciPy reference."""
+    from coexist.depth import _numpy_kernels
+
+    return optional_module("coexist.depth._numba_kernels") or _numpy_kernels
 
 
 def _summary(di: DistanceImage, d_th: float) -> tuple[int, float, tuple[int, int, int, int]]:

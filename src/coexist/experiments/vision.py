@@ -14,12 +14,14 @@ from __future__ import annotations
 import queue
 import threading
 from collections.abc import Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from typing import Any
 
 import mujoco
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.depth.camera import Camera
 from coexist.depth.filter import BackgroundModel, FilteredFrame, RobotFilter
 from coexist.depth.frame import DepthFrame
@@ -39,6 +41,14 @@ class _Job:
     result: list[FilteredFrame] | None = None
     error: BaseException | None = None
     done: threading.Event | None = None
+
+
+def _shared_team() -> AbstractContextManager[None]:
+    """The numba thread team of a thread that runs kernels beside another (no numba: none)."""
+    kernels = optional_module("coexist.depth._numba_kernels")
+    if kernels is None:
+        return nullcontext()
+    return kernels._team(kernels.shared_team_size())
 
 
 class VisionPipeline:
@@ -118,28 +128,30 @@ class VisionPipeline:
                 ready.set()
                 return
             ready.set()
-            while True:
-                job = self._jobs.get()
-                if job is None:
-                    break
-                try:
-                    t0 = time.perf_counter()
-                    out = []
-                    for cam, r, rng in zip(self.cameras, renderers, rngs, strict=True):
-                        k = cam.intrinsics
-                        depth = noise.apply(r.depth(job.data, cam.name), k.near, k.far, rng)
-                        frame = DepthFrame(job.t, depth, cam)
-                        # padded only: d_f is the same; the labels tell robot from shadow by
-                        # RobotFilter.rim_tol (an unpadded render would cost another 1 ms)
-                        virt = virtual.render(job.q, cam, surface=False)
-                        out.append(rfilter.apply(frame, virt))
-                    job.result = out
-                    self.seconds.append(time.perf_counter() - t0)
-                except BaseException as exc:
-                    job.error = exc
-                finally:
-                    assert job.done is not None
-                    job.done.set()
+            # the main thread's kernels run at the same time: a smaller numba team here
+            with _shared_team():
+                while True:
+                    job = self._jobs.get()
+                    if job is None:
+                        break
+                    try:
+                        t0 = time.perf_counter()
+                        out = []
+                        for cam, r, rng in zip(self.cameras, renderers, rngs, strict=True):
+                            k = cam.intrinsics
+                            depth = noise.apply(r.depth(job.data, cam.name), k.near, k.far, rng)
+                            frame = DepthFrame(job.t, depth, cam)
+                            # padded only: d_f is the same; the labels tell robot from shadow by
+                            # RobotFilter.rim_tol (an unpadded render would cost another 1 ms)
+                            virt = virtual.render(job.q, cam, surface=False)
+                            out.append(rfilter.apply(frame, virt))
+                        job.result = out
+                        self.seconds.append(time.perf_counter() - t0)
+                    except BaseException as exc:
+                        job.error = exc
+                    finally:
+                        assert job.done is not None
+                        job.done.set()
             for r in renderers:
                 r.close()
 
