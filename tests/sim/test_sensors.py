@@ -144,6 +144,8 @@ def test_noise_kernel_matches_numpy_reference(world: World) -> None:
     synth[10:40, 20:50] = 1.2
     synth[45:, :] = 9.0
     synth[:5, :5] = 0.0
+    synth[25, 60] = np.nan  # beside in-range pixels: NaN is the largest jump, no edge
+    synth[29, 70], synth[31, 70] = 2.5, 1.5  # equal jumps up and down: the first (up) wins
     rng = np.random.default_rng(7)
     for noise in (KinectNoise(), KinectNoise(flying=0.0, quantization=0.0), KinectNoise.off()):
         for d in (exact, synth):

@@ -111,3 +111,13 @@ def test_ground_truth_contact_force_explains_the_constraint_torque():
         tau_c = w.external_torque()
         dadr = w._dadr
         np.testing.assert_allclose(tau_c, w.data.qfrc_constraint[dadr], atol=1e-6)
+
+
+def test_index_or_slice_reads_the_same_entries() -> None:
+    from coexist.sim.world import index_or_slice
+
+    a = np.arange(20.0) * 1.5
+    for idx in ([3, 4, 5, 6], [7], [2, 4, 5], [5, 4, 3], [0, 1, 1]):
+        got = index_or_slice(np.array(idx))
+        assert isinstance(got, slice) == (idx in ([3, 4, 5, 6], [7]))
+        np.testing.assert_array_equal(a[got], a[np.array(idx)])

@@ -19,7 +19,7 @@ import numpy as np
 
 from coexist.errors import ConfigError
 from coexist.sim.scenario import PushConfig
-from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
+from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World, index_or_slice
 
 SHAPES = ("sphere", "capsule", "box")
 
@@ -109,6 +109,13 @@ class PusherSpec:
         return np.array(w.position, float), w.max_force or self.max_force
 
 
+def _smooth_lerp(a: np.ndarray, b: np.ndarray, t: float, t0: float, t1: float) -> np.ndarray:
+    """From ``a`` at ``t0`` to ``b`` at ``t1`` [s], smooth at both ends (smoothstep)."""
+    s = 1.0 if t1 <= t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
+    s = s * s * (3 - 2 * s)
+    return (1 - s) * a + s * b
+
+
 def _axis_quat(axis: Sequence[float] | np.ndarray) -> np.ndarray:
     """Quaternion turning +z onto ``axis``."""
     a = np.asarray(axis, dtype=float)
@@ -125,6 +132,8 @@ class Pusher:
     spec: PusherSpec
     _dofs: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
     _qadr: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
+    _qsl: slice | np.ndarray = field(default_factory=lambda: slice(0, 0))
+    _dsl: slice | np.ndarray = field(default_factory=lambda: slice(0, 0))
     geom_name: str = ""
 
     def build(self, mj: mujoco.MjSpec) -> None:
@@ -183,6 +192,8 @@ class Pusher:
         jids = [m.joint(f"{self.spec.name}/slide{i}").id for i in range(3)]
         self._dofs = np.array([m.jnt_dofadr[j] for j in jids])
         self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
+        # the same entries as slices where contiguous (a view: no gather at 1 kHz)
+        self._qsl, self._dsl = index_or_slice(self._qadr), index_or_slice(self._dofs)
         start, _ = self.spec.target(0.0)
         self._origin = start
         self._geom_id = m.geom(self.geom_name).id
@@ -190,16 +201,12 @@ class Pusher:
 
     def position(self, world: World) -> np.ndarray:
         """World position of the pusher's centre [m], (3,)."""
-        return self._origin + world.data.qpos[self._qadr]
+        return self._origin + world.data.qpos[self._qsl]
 
     def _touching(self, world: World) -> bool:
         d = world.data
-        g = self._geom_id
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if c.geom1 == g or c.geom2 == g:
-                return True
-        return False
+        # (the contact list's geom pairs as one (ncon, 2) array: no object per contact)
+        return bool(d.ncon) and bool((d.contact.geom == self._geom_id).any())
 
     def target_at(self, world: World) -> tuple[np.ndarray, float]:
         """Spring target (3,) [m] and force cap [N] now; subclasses script it differently."""
@@ -208,8 +215,8 @@ class Pusher:
     def apply(self, world: World) -> None:
         d = world.data
         target, fmax = self.target_at(world)
-        x = self._origin + d.qpos[self._qadr]
-        v = d.qvel[self._dofs]
+        x = self._origin + d.qpos[self._qsl]
+        v = d.qvel[self._dsl]
         f = self.spec.stiffness * (target - x)
         norm = math.sqrt(f.dot(f))  # (np.linalg.norm's arithmetic, without its overhead)
         if norm > fmax:
@@ -220,7 +227,7 @@ class Pusher:
             # arm, with no damping, so that the pusher follows a link that yields
         else:
             f -= self.spec.damping * v
-        d.qfrc_applied[self._dofs] = f
+        d.qfrc_applied[self._dsl] = f
 
 
 def build_pushers(
@@ -261,6 +268,7 @@ class LinkPusher(Pusher):
         self.park = np.asarray(park, dtype=float)
         self.pushes = list(pushes)
         self._anchor: dict[int, np.ndarray] = {}
+        self._targets: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # per push, what does not change while it runs (the callback runs at 1 kHz):
         # (start, end, unit direction, the pusher's extent along it)
         self._fixed: list[tuple[float, float, np.ndarray, float]] = []
@@ -296,20 +304,22 @@ class LinkPusher(Pusher):
             if not start <= t < end:
                 continue
             if i not in self._anchor or push.follow:
-                self._anchor[i] = self._link_point(world, push)
-            p = self._anchor[i]
-            # targets are for the pusher's leading surface: its centre trails by its extent
-            pre = p - d * (self.standoff + lead)
-            deep = p + d * (push.depth - lead)
-            p = p - d * lead
+                p = self._link_point(world, push)
+                self._anchor[i] = p
+                # targets are for the pusher's leading surface: its centre trails by its
+                # extent (kept with the anchor: the callback runs at 1 kHz)
+                self._targets[i] = (
+                    p - d * (self.standoff + lead),
+                    p + d * (push.depth - lead),
+                    p - d * lead,
+                )
+            pre, deep, p = self._targets[i]
             f0 = push.max_force if push.max_force is not None else self.spec.max_force
             f1 = push.max_force_end if push.max_force_end is not None else f0
             t_pre = max(push.start, push.contact - self.approach_s)
 
             def lerp(a: np.ndarray, b: np.ndarray, t0: float, t1: float) -> np.ndarray:
-                s = 1.0 if t1 <= t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
-                s = s * s * (3 - 2 * s)  # smooth start and stop
-                return (1 - s) * a + s * b
+                return _smooth_lerp(a, b, t, t0, t1)
 
             if t < t_pre:
                 return lerp(self.park, pre, push.start, t_pre), f0

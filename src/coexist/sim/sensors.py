@@ -197,23 +197,25 @@ def _noise_kernel():  # type: ignore[no-untyped-def]
                 o = z
                 if enabled:
                     # the largest jump to a neighbour, first of up, down, left, right (NaN
-                    # counts as the largest, as np.argmax has it)
-                    other = float(d[ya, x])
-                    best = abs(other - z)
-                    for j in range(1, 4):
-                        if math.isnan(best):
-                            break
-                        if j == 1:
-                            nz = float(d[yb, x])
-                        elif j == 2:
-                            nz = float(d[y, max(x - 1, 0)])
+                    # counts as the largest, as np.argmax has it: then no edge, NaN > thr
+                    # being false)
+                    n0, n1 = float(d[ya, x]), float(d[yb, x])
+                    n2, n3 = float(d[y, max(x - 1, 0)]), float(d[y, min(x + 1, w - 1)])
+                    a0, a1, a2, a3 = abs(n0 - z), abs(n1 - z), abs(n2 - z), abs(n3 - z)
+                    best = max(max(a0, a1), max(a2, a3))
+                    edge = best > thr and not (
+                        math.isnan(a0) or math.isnan(a1) or math.isnan(a2) or math.isnan(a3)
+                    )
+                    other = z
+                    if edge:  # the first neighbour with the largest jump
+                        if a0 == best:
+                            other = n0
+                        elif a1 == best:
+                            other = n1
+                        elif a2 == best:
+                            other = n2
                         else:
-                            nz = float(d[y, min(x + 1, w - 1)])
-                        jp = abs(nz - z)
-                        if jp > best or math.isnan(jp):
-                            best = jp
-                            other = nz
-                    edge = best > thr
+                            other = n3
                     uu = u[i]
                     fly = edge and uu < flying
                     if fly:

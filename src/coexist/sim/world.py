@@ -25,6 +25,15 @@ from coexist.robot.description import RobotDescription
 from coexist.robot.model import RobotModel
 
 
+def index_or_slice(idx: np.ndarray) -> slice | np.ndarray:
+    """``idx`` (k,) as the equal slice when its entries are consecutive, else itself: indexing
+    MuJoCo's state with a slice reads a view, with an array gathers a copy (1 kHz loops)."""
+    idx = np.asarray(idx)
+    if idx.ndim == 1 and len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
+        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    return idx
+
+
 @dataclass(frozen=True)
 class FriConfig:
     """Joint-velocity interface emulation (KUKA FRI, joint position mode).
@@ -154,6 +163,9 @@ class World:
                 self._geom_link[gid] = name[len(self.ROBOT_PREFIX) :].split("#")[0]
         self._pos_act = np.array([m.actuator(f"pos/{j}").id for j in self.robot.joint_names])
         self._ff_act = np.array([m.actuator(f"ff/{j}").id for j in self.robot.joint_names])
+        # the hot paths' indices (1 kHz): slices where the entries are consecutive
+        self._qsl, self._dsl = index_or_slice(self._qadr), index_or_slice(self._dadr)
+        self._pos_sl, self._ff_sl = index_or_slice(self._pos_act), index_or_slice(self._ff_act)
         self._q_ref = np.zeros(self.n)
         self._dq_ref = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
@@ -352,7 +364,7 @@ class World:
             self._tau_sum[:] = 0.0
             self._tau_count = 0
         tau = self._tau_last.copy() if self._tau_last is not None else self._tau_applied.copy()
-        return JointState(float(d.time), d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), tau)
+        return JointState(float(d.time), d.qpos[self._qsl].copy(), d.qvel[self._dsl].copy(), tau)
 
     # ----------------------------------------------------------------- control
     def command_velocity(self, dq_cmd: np.ndarray) -> None:
@@ -364,15 +376,15 @@ class World:
 
     def _update_control(self) -> None:
         d = self.data
-        q = d.qpos[self._qadr]
-        dq = d.qvel[self._dadr]
+        q = d.qpos[self._qsl]
+        dq = d.qvel[self._dsl]
         # gravity and Coriolis/centrifugal feedforward (the LWR's joint controller has a
         # dynamic model too); the impedance then only corrects small errors
         tau_ff = self.robot.nonlinear_effects(q, dq) + self.damping * self._dq_ref
         if self.robot.friction is not None:
             tau_ff += self.robot.friction.torque(dq)
-        d.ctrl[self._pos_act] = self._q_ref
-        d.ctrl[self._ff_act] = tau_ff
+        d.ctrl[self._pos_sl] = self._q_ref
+        d.ctrl[self._ff_sl] = tau_ff
 
     def add_step_callback(self, fn: Callable[[World], None]) -> None:
         """Call ``fn(world)`` before every physics step (pushers apply their forces there)."""
@@ -386,17 +398,19 @@ class World:
             for fn in self._callbacks:
                 fn(self)
             self._q_ref += self._dq_ref * dt
-            np.clip(self._q_ref, self.robot.q_min, self.robot.q_max, out=self._q_ref)
+            # np.clip's result, without its dispatch overhead (the limits are ordered)
+            np.maximum(self._q_ref, self.robot.q_min, out=self._q_ref)
+            np.minimum(self._q_ref, self.robot.q_max, out=self._q_ref)
             self._update_control()
             if self.robot.friction is not None:
-                d.qfrc_applied[self._dadr] = -self.robot.friction.torque(d.qvel[self._dadr])
-            v_before = d.qvel[self._dadr].copy()
+                d.qfrc_applied[self._dsl] = -self.robot.friction.torque(d.qvel[self._dsl])
+            v_before = d.qvel[self._dsl].copy()
             mujoco.mj_step(self.model, d)
             # implicitfast integrates the impedance's damping at the new velocity: the torque
             # the joints really received over the step is qfrc_actuator - kv (v+ - v).
-            np.subtract(d.qvel[self._dadr], v_before, out=v_before)
+            np.subtract(d.qvel[self._dsl], v_before, out=v_before)
             np.multiply(v_before, self.damping, out=v_before)
-            np.subtract(d.qfrc_actuator[self._dadr], v_before, out=self._tau_applied)
+            np.subtract(d.qfrc_actuator[self._dsl], v_before, out=self._tau_applied)
             self._tau_sum += self._tau_applied
             self._tau_count += 1
         if not np.isfinite(d.qpos).all():
