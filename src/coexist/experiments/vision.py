@@ -1,12 +1,13 @@
-"""The vision process of the multi-rate system: depth frames rendered, noised and filtered on a
-thread of their own, as the paper runs vision in its own process.
+"""The vision process of the multi-rate system: depth frames rendered, noised and filtered on
+threads of their own (one per camera), as the paper runs vision in its own process.
 
 Determinism: a frame is captured at simulated time ``t_f`` (a copy of the simulator state and the
 robot's configuration then); its filtered result is handed to the contact estimation at
 ``t_f + latency`` simulated time (default one frame period, about a Kinect's latency). The main
 loop waits for the worker when it is late, so results never depend on the host's speed, only the
-wall time does. The worker owns its GL context, its renderer and its kinematics: nothing it
-touches is shared with the main loop.
+wall time does. Each camera's worker owns its GL context, its renderer, its noise stream and its
+kinematics: nothing it touches is shared with the main loop or the other cameras, and the
+filtered frames are handed over in camera order.
 """
 
 from __future__ import annotations
@@ -35,12 +36,12 @@ from coexist.sim.sensors import KinectNoise
 @dataclass
 class _Job:
     t: float
-    data: mujoco.MjData
+    data: list[mujoco.MjData]  # the state at ``t``, one copy per camera's worker
     q: np.ndarray
     ready_at: float
-    result: list[FilteredFrame] | None = None
-    error: BaseException | None = None
-    done: threading.Event | None = None
+    result: list[FilteredFrame | None]
+    error: list[BaseException | None]
+    done: list[threading.Event]
 
 
 def _shared_team() -> AbstractContextManager[None]:
@@ -52,7 +53,7 @@ def _shared_team() -> AbstractContextManager[None]:
 
 
 class VisionPipeline:
-    """Depth cameras of a world on a worker thread: render, noise, robot filter.
+    """Depth cameras of a world on worker threads, one per camera: render, noise, robot filter.
 
     Args:
         model: the world's compiled ``mujoco.MjModel``.
@@ -61,12 +62,14 @@ class VisionPipeline:
         cameras: the depth cameras (MuJoCo cameras of the same names exist in ``model``).
         rate_hz: frame rate [Hz].
         noise: Kinect noise model.
-        seed: noise seed (one stream per camera).
+        seed: noise seed (camera ``i`` draws from its own stream, seeded ``seed + i``).
         padding: virtual robot padding [m].
         background_data: a simulator state of the empty scene (robot hidden) for the
             background model, or None for no background model.
         backend: kernel backend name (None: default).
         latency_s: simulated delay from capture to availability [s] (default: 1 / rate).
+
+    ``seconds``: wall time [s] of each camera frame's render, noise and filter.
     """
 
     def __init__(
@@ -88,80 +91,96 @@ class VisionPipeline:
         self.period = 1.0 / rate_hz
         self.latency = self.period if latency_s is None else float(latency_s)
         self.noise = noise
-        self._jobs: queue.Queue[_Job | None] = queue.Queue()
         self._pending: list[_Job] = []
         self._next_capture = 0.0
-        self._data_pool = [mujoco.MjData(model) for _ in range(3)]
+        # the states handed to the workers: each camera's worker reads its own copy
+        self._data_pool = [[mujoco.MjData(model) for _ in self.cameras] for _ in range(3)]
         self._pool_i = 0
         self.seconds: list[float] = []
-        ready = threading.Event()
-        self._init_error: BaseException | None = None
-
-        def worker() -> None:
-            import time
-
-            from coexist.sim.render import Renderer
-
-            try:
-                rngs = [np.random.default_rng(seed + i) for i in range(len(self.cameras))]
-                renderers = [
-                    Renderer(model, c.intrinsics.width, c.intrinsics.height, samples=0)
-                    for c in self.cameras  # depth only: no multisampling (the same depth)
-                ]
-                robot = RobotModel(description, base_pose=base_pose)
-                virtual = VirtualRenderer(robot, padding=padding, backend=backend)
-                backgrounds = []
-                if background_data is not None:
-                    opt = mujoco.MjvOption()
-                    opt.geomgroup[1] = 0  # the robot's geoms
-                    for cam, r, rng in zip(self.cameras, renderers, rngs, strict=True):
-                        exact = r.depth(background_data, cam.name, opt)
-                        k = cam.intrinsics
-                        shots = [
-                            DepthFrame(0.0, noise.apply(exact, k.near, k.far, rng), cam)
-                            for _ in range(5)
-                        ]
-                        backgrounds.append(BackgroundModel.from_frames(shots))
-                rfilter = RobotFilter(backend, backgrounds=backgrounds)
-            except BaseException as exc:  # reported to the main thread
-                self._init_error = exc
-                ready.set()
-                return
-            ready.set()
-            # the main thread's kernels run at the same time: a smaller numba team here
-            with _shared_team():
-                while True:
-                    job = self._jobs.get()
-                    if job is None:
-                        break
-                    try:
-                        t0 = time.perf_counter()
-                        out = []
-                        for cam, r, rng in zip(self.cameras, renderers, rngs, strict=True):
-                            k = cam.intrinsics
-                            depth = noise.apply(r.depth(job.data, cam.name), k.near, k.far, rng)
-                            frame = DepthFrame(job.t, depth, cam)
-                            # padded only: d_f is the same; the labels tell robot from shadow by
-                            # RobotFilter.rim_tol (an unpadded render would cost another 1 ms)
-                            virt = virtual.render(job.q, cam, surface=False)
-                            out.append(rfilter.apply(frame, virt))
-                        job.result = out
-                        self.seconds.append(time.perf_counter() - t0)
-                    except BaseException as exc:
-                        job.error = exc
-                    finally:
-                        assert job.done is not None
-                        job.done.set()
-            for r in renderers:
-                r.close()
-
-        self._thread = threading.Thread(target=worker, name="coexist-vision", daemon=True)
-        self._thread.start()
-        ready.wait()
-        if self._init_error is not None:
-            raise SimulationError(f"vision worker failed to start: {self._init_error}") from (
-                self._init_error
+        self._queues: list[queue.Queue[_Job | None]] = []
+        self._threads: list[threading.Thread] = []
+        errors: list[BaseException] = []
+        for i, cam in enumerate(self.cameras):
+            jobs: queue.Queue[_Job | None] = queue.Queue()
+            ready = threading.Event()
+            args = (i, cam, jobs, ready, errors, description, base_pose, seed + i, padding)
+            th = threading.Thread(
+                target=self._worker,
+                args=(*args, background_data, backend),
+                name=f"coexist-vision-{cam.name}",
+                daemon=True,
             )
+            th.start()
+            ready.wait()
+            self._queues.append(jobs)
+            self._threads.append(th)
+        if errors:
+            self.close()
+            raise SimulationError(f"vision worker failed to start: {errors[0]}") from errors[0]
+
+    def _worker(
+        self,
+        i: int,
+        cam: Camera,
+        jobs: queue.Queue[_Job | None],
+        ready: threading.Event,
+        errors: list[BaseException],
+        description: RobotDescription,
+        base_pose: np.ndarray,
+        seed: int,
+        padding: float,
+        background_data: mujoco.MjData | None,
+        backend: str | None,
+    ) -> None:
+        """Camera ``i``'s thread: it owns its GL context, renderer, noise stream, kinematics
+        and filter; nothing it touches is shared with the main loop or the other cameras."""
+        import time
+
+        from coexist.sim.render import Renderer
+
+        noise, k = self.noise, cam.intrinsics
+        try:
+            rng = np.random.default_rng(seed)
+            # depth only: no multisampling (the same depth)
+            renderer = Renderer(self.model, k.width, k.height, samples=0)
+            virtual = VirtualRenderer(
+                RobotModel(description, base_pose=base_pose), padding=padding, backend=backend
+            )
+            backgrounds = []
+            if background_data is not None:
+                opt = mujoco.MjvOption()
+                opt.geomgroup[1] = 0  # the robot's geoms
+                exact = renderer.depth(background_data, cam.name, opt)
+                shots = [
+                    DepthFrame(0.0, noise.apply(exact, k.near, k.far, rng), cam) for _ in range(5)
+                ]
+                backgrounds.append(BackgroundModel.from_frames(shots))
+            rfilter = RobotFilter(backend, backgrounds=backgrounds)
+        except BaseException as exc:  # reported to the main thread
+            errors.append(exc)
+            ready.set()
+            return
+        ready.set()
+        # the main thread's kernels run at the same time: a smaller numba team here
+        with _shared_team():
+            while True:
+                job = jobs.get()
+                if job is None:
+                    break
+                try:
+                    t0 = time.perf_counter()
+                    depth = noise.apply(renderer.depth(job.data[i], cam.name), k.near, k.far, rng)
+                    frame = DepthFrame(job.t, depth, cam)
+                    # padded only: d_f is the same; the labels tell robot from shadow by
+                    # RobotFilter.rim_tol (an unpadded render would cost another 1 ms)
+                    virt = virtual.render(job.q, cam, surface=False)
+                    job.result[i] = rfilter.apply(frame, virt)
+                    self.seconds.append(time.perf_counter() - t0)
+                except BaseException as exc:
+                    job.error[i] = exc
+                finally:
+                    job.done[i].set()
+        renderer.close()
 
     def poll(self, t: float, data: mujoco.MjData, q: np.ndarray) -> list[FilteredFrame]:
         """Call every control period at simulated time ``t`` [s] with the simulator state and
@@ -171,28 +190,43 @@ class VisionPipeline:
             self._next_capture += self.period * max(
                 1, int(np.floor((t - self._next_capture) / self.period)) + 1
             )
-            buf = self._data_pool[self._pool_i]
+            bufs = self._data_pool[self._pool_i]
             self._pool_i = (self._pool_i + 1) % len(self._data_pool)
-            mujoco.mj_copyData(buf, self.model, data)
-            job = _Job(t, buf, np.array(q, dtype=float), t + self.latency, done=threading.Event())
+            for buf in bufs:
+                mujoco.mj_copyData(buf, self.model, data)
+            n = len(self.cameras)
+            job = _Job(
+                t,
+                bufs,
+                np.array(q, dtype=float),
+                t + self.latency,
+                [None] * n,
+                [None] * n,
+                [threading.Event() for _ in range(n)],
+            )
             self._pending.append(job)
-            self._jobs.put(job)
+            for jobs in self._queues:
+                jobs.put(job)
         out: list[FilteredFrame] = []
         while self._pending and self._pending[0].ready_at <= t + 1e-9:
             job = self._pending.pop(0)
-            assert job.done is not None
-            job.done.wait()
-            if job.error is not None:
-                raise SimulationError(f"vision worker failed: {job.error}") from job.error
-            assert job.result is not None
-            out.extend(job.result)
+            for i, done in enumerate(job.done):  # in camera order: the same fusion
+                done.wait()
+                err = job.error[i]
+                if err is not None:
+                    raise SimulationError(f"vision worker failed: {err}") from err
+                res = job.result[i]
+                assert res is not None
+                out.append(res)
         if len(self._pending) >= len(self._data_pool):
             raise SimulationError("vision jobs outnumber the state buffers; lower the latency")
         return out
 
     def close(self) -> None:
-        self._jobs.put(None)
-        self._thread.join(timeout=10)
+        for jobs in self._queues:
+            jobs.put(None)
+        for th in self._threads:
+            th.join(timeout=10)
 
     def __enter__(self) -> VisionPipeline:
         return self
