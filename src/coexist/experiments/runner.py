@@ -626,6 +626,7 @@ def run_scenario(
         wall = time.perf_counter() - t_wall
         bar.close()
         vision.close()
+        snaps.render()
         return RunResult(
             sc,
             log.arrays(),
@@ -649,7 +650,7 @@ class _Snapshots:
         self.times = list(times) if times is not None else None
         self.pending: list[float] = []
         self.taken: list[dict[str, Any]] = []
-        self._renderer: Any = None
+        self._states: list[mujoco.MjData] = []
 
     def on_state(self, t: float, state: ControlState) -> None:
         # like the paper's image sequences: moments into each contact state, and the return
@@ -673,19 +674,30 @@ class _Snapshots:
         if not due or t + 1e-9 < due[0]:
             return
         due.pop(0)
-        from coexist.sim.render import Renderer
-
-        if self._renderer is None:
-            k = self.cam.intrinsics
-            self._renderer = Renderer(self.world.model, k.width, k.height)
-        rgb = self._renderer.rgb(self.world.data, self.cam.name)
+        # the state now, rendered by render() after the timed loop: a snapshot is an output of
+        # the run, like its plots, not part of the system whose speed the run measures
+        state_copy = mujoco.MjData(self.world.model)
+        mujoco.mj_copyData(state_copy, self.world.model, self.world.data)
+        self._states.append(state_copy)
         self.taken.append(
             {
                 "t": t,
-                "rgb": rgb,
+                "rgb": None,
                 "state": state.value,
                 "point": None if position is None else np.array(position, dtype=float),
                 "link": link,
                 "force": force.copy(),
             }
         )
+
+    def render(self) -> None:
+        """The RGB image of each snapshot taken (``taken[i]["rgb"]``, (H, W, 3) uint8)."""
+        if not self._states:
+            return
+        from coexist.sim.render import Renderer
+
+        k = self.cam.intrinsics
+        with Renderer(self.world.model, k.width, k.height) as renderer:
+            for snap, data in zip(self.taken, self._states, strict=True):
+                snap["rgb"] = renderer.rgb(data, self.cam.name)
+        self._states.clear()
