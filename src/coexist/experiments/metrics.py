@@ -33,7 +33,9 @@ Keys (stable; units in the names):
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
   those states [m] (idle: after the first second and away from a resume by 1 s).
 - ``states``: list of ``{t, state}`` at each change of controller state.
-- ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms];
+- ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms] (a
+  contact point estimate with its refinement, made while a contact is detected unless
+  ``[localization] when = "always"``; a controller step);
   ``timing.realtime_factor``: simulated / wall time.
 """
 
