@@ -7,8 +7,9 @@ redundant robots" (IROS 2017), with a MuJoCo simulation of the paper's experimen
 import os as _os
 
 # MuJoCo picks its OpenGL platform when it is first imported: with no display, use EGL
-# (offscreen, works on CPU-only machines through Mesa). An explicit MUJOCO_GL is respected.
-if "MUJOCO_GL" not in _os.environ and not _os.environ.get("DISPLAY"):
+# (offscreen, works on CPU-only machines through Mesa). An explicit MUJOCO_GL is respected
+# (an empty one is MuJoCo's default, GLFW, which needs a display: treated as unset).
+if not _os.environ.get("MUJOCO_GL", "").strip() and not _os.environ.get("DISPLAY"):
     _os.environ["MUJOCO_GL"] = "egl"
     _os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 

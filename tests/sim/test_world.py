@@ -121,3 +121,24 @@ def test_index_or_slice_reads_the_same_entries() -> None:
         got = index_or_slice(np.array(idx))
         assert isinstance(got, slice) == (idx in ([3, 4, 5, 6], [7]))
         np.testing.assert_array_equal(a[got], a[np.array(idx)])
+
+
+@pytest.mark.parametrize(
+    ("given", "want"), [(None, "egl"), ("", "egl"), (" ", "egl"), ("osmesa", "osmesa")]
+)
+def test_offscreen_gl_backend_without_a_display(given: str | None, want: str) -> None:
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY")}
+    if given is not None:
+        env["MUJOCO_GL"] = given
+    out = subprocess.run(
+        [sys.executable, "-c", "import os, coexist; print(os.environ['MUJOCO_GL'])"],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    assert out.stdout.strip() == want
