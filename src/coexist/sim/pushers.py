@@ -130,10 +130,9 @@ class Pusher:
     """A :class:`PusherSpec` inside a world: builds its body and drives it every physics step."""
 
     spec: PusherSpec
-    _dofs: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
-    _qadr: np.ndarray = field(default_factory=lambda: np.zeros(3, int))
-    _qsl: slice | np.ndarray = field(default_factory=lambda: slice(0, 0))
-    _dsl: slice | np.ndarray = field(default_factory=lambda: slice(0, 0))
+    # its slide joints' entries of MuJoCo's arrays (slices where consecutive: read at 1 kHz)
+    _dofs: slice | np.ndarray = field(default_factory=lambda: np.zeros(3, int))
+    _qadr: slice | np.ndarray = field(default_factory=lambda: np.zeros(3, int))
     geom_name: str = ""
 
     def build(self, mj: mujoco.MjSpec) -> None:
@@ -190,10 +189,8 @@ class Pusher:
     def attach(self, world: World) -> None:
         m = world.model
         jids = [m.joint(f"{self.spec.name}/slide{i}").id for i in range(3)]
-        self._dofs = np.array([m.jnt_dofadr[j] for j in jids])
-        self._qadr = np.array([m.jnt_qposadr[j] for j in jids])
-        # the same entries as slices where contiguous (a view: no gather at 1 kHz)
-        self._qsl, self._dsl = index_or_slice(self._qadr), index_or_slice(self._dofs)
+        self._dofs = index_or_slice(np.array([m.jnt_dofadr[j] for j in jids]))
+        self._qadr = index_or_slice(np.array([m.jnt_qposadr[j] for j in jids]))
         start, _ = self.spec.target(0.0)
         self._origin = start
         self._geom_id = m.geom(self.geom_name).id
@@ -201,7 +198,7 @@ class Pusher:
 
     def position(self, world: World) -> np.ndarray:
         """World position of the pusher's centre [m], (3,)."""
-        return self._origin + world.data.qpos[self._qsl]
+        return self._origin + world.data.qpos[self._qadr]
 
     def _touching(self, world: World) -> bool:
         d = world.data
@@ -215,8 +212,8 @@ class Pusher:
     def apply(self, world: World) -> None:
         d = world.data
         target, fmax = self.target_at(world)
-        x = self._origin + d.qpos[self._qsl]
-        v = d.qvel[self._dsl]
+        x = self._origin + d.qpos[self._qadr]
+        v = d.qvel[self._dofs]
         f = self.spec.stiffness * (target - x)
         norm = math.sqrt(f.dot(f))  # (np.linalg.norm's arithmetic, without its overhead)
         if norm > fmax:
@@ -227,7 +224,7 @@ class Pusher:
             # arm, with no damping, so that the pusher follows a link that yields
         else:
             f -= self.spec.damping * v
-        d.qfrc_applied[self._dsl] = f
+        d.qfrc_applied[self._dofs] = f
 
 
 def build_pushers(
@@ -318,27 +315,24 @@ class LinkPusher(Pusher):
             f1 = push.max_force_end if push.max_force_end is not None else f0
             t_pre = max(push.start, push.contact - self.approach_s)
 
-            def lerp(a: np.ndarray, b: np.ndarray, t0: float, t1: float) -> np.ndarray:
-                return _smooth_lerp(a, b, t, t0, t1)
-
             if t < t_pre:
-                return lerp(self.park, pre, push.start, t_pre), f0
+                return _smooth_lerp(self.park, pre, t, push.start, t_pre), f0
             if t < push.contact:
-                return lerp(pre, p, t_pre, push.contact), f0
+                return _smooth_lerp(pre, p, t, t_pre, push.contact), f0
             if t < push.release:
                 span = push.release - push.contact
                 fcap = f0 + (f1 - f0) * ((t - push.contact) / span if span > 0 else 1.0)
                 t_deep = push.contact + self.shove_s
                 if push.hold_depth is None or t < t_deep:
-                    return lerp(p, deep, push.contact, t_deep), fcap
+                    return _smooth_lerp(p, deep, t, push.contact, t_deep), fcap
                 # a shove, then held still at hold_depth: an arm that yielded and comes back
                 # meets the obstacle where it stands (wedged) instead of going round it
                 hold = p + d * push.hold_depth  # (p: the leading face at the link point)
-                return lerp(deep, hold, t_deep, t_deep + self.shove_s), fcap
+                return _smooth_lerp(deep, hold, t, t_deep, t_deep + self.shove_s), fcap
             # let go briskly and clear the way: the arm resumes its task right after
             t_back = min(push.release + 0.3, end)
             back = pre - d * self.standoff
             if t < t_back:
-                return lerp(deep, back, push.release, t_back), f1
-            return lerp(back, self.park, t_back, end), f1
+                return _smooth_lerp(deep, back, t, push.release, t_back), f1
+            return _smooth_lerp(back, self.park, t, t_back, end), f1
         return self.park.copy(), self.spec.max_force

@@ -150,22 +150,28 @@ class World:
         self.spec = spec
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._qadr = np.array(
-            [m.jnt_qposadr[m.joint(self.ROBOT_PREFIX + j).id] for j in self.robot.joint_names]
+        # the robot's entries of MuJoCo's arrays, read at 1 kHz: slices where consecutive
+        self._qadr = index_or_slice(
+            np.array(
+                [m.jnt_qposadr[m.joint(self.ROBOT_PREFIX + j).id] for j in self.robot.joint_names]
+            )
         )
-        self._dadr = np.array(
-            [m.jnt_dofadr[m.joint(self.ROBOT_PREFIX + j).id] for j in self.robot.joint_names]
+        self._dadr = index_or_slice(
+            np.array(
+                [m.jnt_dofadr[m.joint(self.ROBOT_PREFIX + j).id] for j in self.robot.joint_names]
+            )
         )
         self._geom_link: dict[int, str] = {}
         for gid in range(m.ngeom):
             name = m.geom(gid).name
             if name.startswith(self.ROBOT_PREFIX):
                 self._geom_link[gid] = name[len(self.ROBOT_PREFIX) :].split("#")[0]
-        self._pos_act = np.array([m.actuator(f"pos/{j}").id for j in self.robot.joint_names])
-        self._ff_act = np.array([m.actuator(f"ff/{j}").id for j in self.robot.joint_names])
-        # the hot paths' indices (1 kHz): slices where the entries are consecutive
-        self._qsl, self._dsl = index_or_slice(self._qadr), index_or_slice(self._dadr)
-        self._pos_sl, self._ff_sl = index_or_slice(self._pos_act), index_or_slice(self._ff_act)
+        self._pos_act = index_or_slice(
+            np.array([m.actuator(f"pos/{j}").id for j in self.robot.joint_names])
+        )
+        self._ff_act = index_or_slice(
+            np.array([m.actuator(f"ff/{j}").id for j in self.robot.joint_names])
+        )
         self._q_ref = np.zeros(self.n)
         self._dq_ref = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
@@ -364,7 +370,7 @@ class World:
             self._tau_sum[:] = 0.0
             self._tau_count = 0
         tau = self._tau_last.copy() if self._tau_last is not None else self._tau_applied.copy()
-        return JointState(float(d.time), d.qpos[self._qsl].copy(), d.qvel[self._dsl].copy(), tau)
+        return JointState(float(d.time), d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), tau)
 
     # ----------------------------------------------------------------- control
     def command_velocity(self, dq_cmd: np.ndarray) -> None:
@@ -376,15 +382,15 @@ class World:
 
     def _update_control(self) -> None:
         d = self.data
-        q = d.qpos[self._qsl]
-        dq = d.qvel[self._dsl]
+        q = d.qpos[self._qadr]
+        dq = d.qvel[self._dadr]
         # gravity and Coriolis/centrifugal feedforward (the LWR's joint controller has a
         # dynamic model too); the impedance then only corrects small errors
         tau_ff = self.robot.nonlinear_effects(q, dq) + self.damping * self._dq_ref
         if self.robot.friction is not None:
             tau_ff += self.robot.friction.torque(dq)
-        d.ctrl[self._pos_sl] = self._q_ref
-        d.ctrl[self._ff_sl] = tau_ff
+        d.ctrl[self._pos_act] = self._q_ref
+        d.ctrl[self._ff_act] = tau_ff
 
     def add_step_callback(self, fn: Callable[[World], None]) -> None:
         """Call ``fn(world)`` before every physics step (pushers apply their forces there)."""
@@ -403,14 +409,14 @@ class World:
             np.minimum(self._q_ref, self.robot.q_max, out=self._q_ref)
             self._update_control()
             if self.robot.friction is not None:
-                d.qfrc_applied[self._dsl] = -self.robot.friction.torque(d.qvel[self._dsl])
-            v_before = d.qvel[self._dsl].copy()
+                d.qfrc_applied[self._dadr] = -self.robot.friction.torque(d.qvel[self._dadr])
+            v_before = d.qvel[self._dadr].copy()
             mujoco.mj_step(self.model, d)
             # implicitfast integrates the impedance's damping at the new velocity: the torque
             # the joints really received over the step is qfrc_actuator - kv (v+ - v).
-            np.subtract(d.qvel[self._dsl], v_before, out=v_before)
+            np.subtract(d.qvel[self._dadr], v_before, out=v_before)
             np.multiply(v_before, self.damping, out=v_before)
-            np.subtract(d.qfrc_actuator[self._dsl], v_before, out=self._tau_applied)
+            np.subtract(d.qfrc_actuator[self._dadr], v_before, out=self._tau_applied)
             self._tau_sum += self._tau_applied
             self._tau_count += 1
         if not np.isfinite(d.qpos).all():
@@ -466,7 +472,7 @@ class World:
         """(n, n) MuJoCo's joint-space inertia of the robot at the current state."""
         M = np.zeros((self.model.nv, self.model.nv))
         mujoco.mj_fullM(self.model, self.data, M)
-        return M[np.ix_(self._dadr, self._dadr)]
+        return M[self._dadr][:, self._dadr]  # (the rows, then the columns: slice or indices)
 
     def bias_force(self) -> np.ndarray:
         """(n,) MuJoCo's ``C(q, dq) dq + g(q)`` at the current state [Nm]."""
