@@ -350,6 +350,18 @@ def test_multi_rate_multi_camera_and_several_contacts(scene: Scene) -> None:
     # Remark 1: every under-threshold region is a point, sorted by distance
     d = [p.distance for p in first.points]
     assert d == sorted(d)
+    # a warm-up (the runner's, before its loop) runs the whole path on a synthetic touch and
+    # keeps nothing: the same frames afterwards, the same result
+    kept = loc.filtered_frames
+    assert loc.warm_up(q, [scene.cam, cam2]) > 0
+    assert loc.filtered_frames == kept
+    synthetic = loc._synthetic_touch(q, scene.cam)
+    assert synthetic is not None
+    touched, _ = ContactLocalizer(w.robot).filter(synthetic, q)
+    assert 0 < touched.count(Label.OBSTACLE) <= 25  # its 5x5 patch on a candidate link
+    after = loc.update(q2)
+    assert [(p.link, p.pixel) for p in after.points] == [(p.link, p.pixel) for p in again.points]
+    np.testing.assert_array_equal(after.contact.position, again.contact.position)
 
 
 def test_bad_input_gives_clear_errors_or_no_contact(scene: Scene) -> None:

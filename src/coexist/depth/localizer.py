@@ -35,6 +35,7 @@ import numpy as np
 
 from coexist._optional import optional_module
 from coexist.depth.backends import Backend, get_backend
+from coexist.depth.camera import Camera
 from coexist.depth.distances import DEFAULT_RHO, DistanceImage, depth_distances
 from coexist.depth.filter import FilteredFrame, RobotFilter
 from coexist.depth.frame import DepthFrame
@@ -332,6 +333,48 @@ class ContactLocalizer:
         with self._threads():
             return self._measure(q, names, {}, 0.0, 0.0, t0)
 
+    def warm_up(self, q: np.ndarray, cameras: Sequence[Camera]) -> float:
+        """Run :meth:`filter` and :meth:`update` once on a synthetic touch of a candidate link
+        seen by each camera, at configuration ``q`` [rad], so that every compiled kernel they
+        call is built (or loaded from numba's cache) before a real-time loop starts: the first
+        build after installing takes tens of seconds, which inside the loop would stall it at
+        the first contact. Keeps no state (the filtered frames are restored). Returns the
+        seconds it took."""
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        kept = dict(self._filtered)
+        try:
+            for cam in cameras:
+                frame = self._synthetic_touch(q, cam)
+                if frame is None:  # no candidate link in view: nothing this camera will run
+                    continue
+                self._filtered.clear()
+                self.filter(frame, q)
+                self.update(q)
+        finally:
+            self._filtered.clear()
+            self._filtered.update(kept)
+        return time.perf_counter() - t0
+
+    def _synthetic_touch(self, q: np.ndarray, cam: Camera) -> DepthFrame | None:
+        """A depth frame of the robot at ``q`` (no data elsewhere) with a 5x5 pixel obstacle
+        1 cm in front of the padded surface of a candidate link in view."""
+        v = self.renderer.render(q, cam, surface=False)
+        on = (v.link_id >= 0) & self.candidate[np.maximum(v.link_id, 0)]
+        ys, xs = np.nonzero(on)
+        if not len(ys):
+            return None
+        k = cam.intrinsics
+        depth = np.zeros(v.depth.shape, dtype=np.float32)
+        robot = v.link_id >= 0
+        depth[robot] = np.minimum(v.depth[robot] + 0.03, 0.99 * k.far)
+        y, x = int(ys[len(ys) // 2]), int(xs[len(xs) // 2])
+        patch = np.zeros_like(on)
+        patch[max(y - 2, 0) : y + 3, max(x - 2, 0) : x + 3] = True
+        patch &= on
+        depth[patch] = np.maximum(v.depth[patch] - 0.01, k.near)
+        return DepthFrame(0.0, depth, cam)
+
     @contextmanager
     def _threads(self) -> Iterator[None]:
         """Run the numba kernels on ``update_threads`` threads (numba's setting is per thread)."""
@@ -424,6 +467,9 @@ class ContactLocalizer:
         ids = di.virtual.link_id[y0:y1, x0:x1]
         w = di.shape[1]
         out = []
+        # contiguous copies: one compiled signature whatever the window (a window as wide as
+        # the image would be contiguous, another build inside a real-time loop)
+        ids, dsub = np.ascontiguousarray(ids), np.ascontiguousarray(dsub)
         for j in _region_kernels().region_minima(sub, ids, dsub):
             jy, jx = divmod(int(j), x1 - x0)
             out.append(int((y0 + jy) * w + x0 + jx))
@@ -522,6 +568,8 @@ def _summary(di: DistanceImage, d_th: float) -> tuple[int, float, tuple[int, int
         x0, x1 = (int(xs.min()), int(xs.max())) if len(ys) else (0, -1)
     else:
         # float64 threshold: the box holds every pixel NumPy's ``dist < d_th`` may count
+        # a contiguous copy: one compiled signature whatever the window (see _regions)
+        dist = np.ascontiguousarray(dist)
         j, best, y0, y1, x0, x1 = kernels.distance_summary(dist, float(d_th))
     if not np.isfinite(best):
         return 0, float(best), none

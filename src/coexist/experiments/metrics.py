@@ -36,7 +36,10 @@ Keys (stable; units in the names):
 - ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms] (a
   contact point estimate with its refinement, made while a contact is detected unless
   ``[localization] when = "always"``; a controller step);
-  ``timing.realtime_factor``: simulated / wall time.
+  ``timing.realtime_factor``: simulated / wall time (of the timed loop: not the setup, nor
+  ``timing.warm_up_s``, the seconds spent before it building the compiled kernels or loading
+  them from numba's cache, tens of seconds on the first run after installing, else under
+  one; written by ``coexist run``).
 """
 
 from __future__ import annotations

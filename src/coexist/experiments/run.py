@@ -17,6 +17,7 @@ from coexist.sim.scenario import Scenario, load_scenario
 def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     metrics = compute_metrics(res.log, res.wall_s, res.contact_ms, res.control_ms)
+    metrics["timing.warm_up_s"] = res.warm_up_s
     metrics["scenario"] = res.scenario.name
     metrics["seed"] = res.scenario.seed
     metrics["thresholds_nm"] = res.thresholds.tolist()

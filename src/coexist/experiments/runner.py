@@ -256,6 +256,8 @@ class RunResult:
     link_names: tuple[str, ...]
     #: the refiner's residual noise sigma_r [Nm] (one value or one per joint); None: no refiner
     refine_residual_std: np.ndarray | None = None
+    #: wall time of the kernels' warm-up before the timed loop [s]
+    warm_up_s: float = 0.0
 
 
 def calibrate_thresholds(
@@ -415,6 +417,7 @@ def run_scenario(
             lc.padding,
             empty,
             backend,
+            warm_up_q=q0,
         )
         localizer = ContactLocalizer(
             model,
@@ -441,6 +444,11 @@ def run_scenario(
         stay_link: str | None = None  # the refined link of the contact going on ...
         stay_local = np.zeros(3)  # ... and its point there, in that link's frame [m]
         switch_test = make_switch_test(sc)
+        # every compiled kernel built before the timed loop, as a real-time loop needs (the
+        # first build after installing takes tens of seconds); no state is kept
+        warm_up_s = sum(vision.warm_up_seconds) + localizer.warm_up(q0, cams)
+        if refiner is not None:
+            warm_up_s += refiner.warm_up(q0)
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -637,6 +645,7 @@ def run_scenario(
             snaps.taken,
             model.link_names,
             None if refiner is None else np.array(refiner.residual_std_nm),
+            warm_up_s,
         )
     finally:
         world.close()

@@ -68,8 +68,13 @@ class VisionPipeline:
             background model, or None for no background model.
         backend: kernel backend name (None: default).
         latency_s: simulated delay from capture to availability [s] (default: 1 / rate).
+        warm_up_q: (n,) a configuration [rad] at which each worker runs one frame through
+            every kernel before the pipeline is ready, so that a real-time loop does not wait
+            for their first build (tens of seconds after installing; then loaded from numba's
+            cache in well under a second); None: no warm-up.
 
-    ``seconds``: wall time [s] of each camera frame's render, noise and filter.
+    ``seconds``: wall time [s] of each camera frame's render, noise and filter;
+    ``warm_up_seconds``: wall time [s] of each camera's warm-up (0 without one).
     """
 
     def __init__(
@@ -85,6 +90,7 @@ class VisionPipeline:
         background_data: mujoco.MjData | None,
         backend: str | None = None,
         latency_s: float | None = None,
+        warm_up_q: np.ndarray | None = None,
     ) -> None:
         self.model = model
         self.cameras = list(cameras)
@@ -97,6 +103,8 @@ class VisionPipeline:
         self._data_pool = [[mujoco.MjData(model) for _ in self.cameras] for _ in range(3)]
         self._pool_i = 0
         self.seconds: list[float] = []
+        self.warm_up_q = None if warm_up_q is None else np.array(warm_up_q, dtype=float)
+        self.warm_up_seconds = [0.0] * len(self.cameras)
         self._queues: list[queue.Queue[_Job | None]] = []
         self._threads: list[threading.Thread] = []
         errors: list[BaseException] = []
@@ -160,9 +168,26 @@ class VisionPipeline:
             errors.append(exc)
             ready.set()
             return
-        ready.set()
         # the main thread's kernels run at the same time: a smaller numba team here
         with _shared_team():
+            if self.warm_up_q is not None:
+                try:
+                    t0 = time.perf_counter()
+                    # one frame of the initial state through every kernel, so that they are
+                    # built (or loaded from numba's cache) before the loop; its own noise
+                    # stream: the frames' noise is the same with or without it
+                    data = mujoco.MjData(self.model)
+                    mujoco.mj_forward(self.model, data)
+                    scratch = np.random.default_rng(0)
+                    depth = noise.apply(renderer.depth(data, cam.name), k.near, k.far, scratch)
+                    virt = virtual.render(self.warm_up_q, cam, surface=False)
+                    rfilter.apply(DepthFrame(0.0, depth, cam), virt)
+                    self.warm_up_seconds[i] = time.perf_counter() - t0
+                except BaseException as exc:
+                    errors.append(exc)
+                    ready.set()
+                    return
+            ready.set()
             while True:
                 job = jobs.get()
                 if job is None:

@@ -260,6 +260,21 @@ class ContactRefiner:
                     np.concatenate([p.normals for p in parts]),
                 )
 
+    def warm_up(self, q: np.ndarray) -> float:
+        """Refine once, at configuration ``q`` [rad], the residual of a push on a sample of
+        the last link, so that the compiled search kernel is built (or loaded from numba's
+        cache) before a real-time loop starts. Keeps no state. Returns the seconds it took."""
+        t0 = time.perf_counter()
+        q = self.robot.check_q(q)
+        link = self.links[-1]
+        pose = self.robot.link_pose(q, link)
+        surface = self._coarse[link]
+        x = pose[:3, :3] @ surface.points[0] + pose[:3, 3]
+        push = -10.0 * (pose[:3, :3] @ surface.normals[0])  # 10 N inwards [N]
+        r = self.robot.contact_jacobian(q, link, x).T @ push
+        self.refine(q, r, x, link)
+        return time.perf_counter() - t0
+
     def refine(
         self, q: np.ndarray, r: np.ndarray, prior: np.ndarray, link: str | None = None
     ) -> Refinement | None:
