@@ -51,7 +51,10 @@ def localize_touch() -> tuple[ContactPoint | None, list[ContactTruth], float]:
             frame = kinect.capture()
         loc = ContactLocalizer(world.robot)
         loc.filter_.set_background(background)
-        res = loc.localize(Q, frame)  # the first call also compiles the kernels
+        # build the compiled kernels first (as a real-time loop must: after installing, that
+        # takes tens of seconds, later runs load them from numba's cache)
+        loc.warm_up(Q, [frame.camera])
+        res = loc.localize(Q, frame)
         return res.contact, world.contacts(), res.timings.total
     finally:
         world.close()

@@ -183,9 +183,10 @@ class VisionPipeline:
                     virt = virtual.render(self.warm_up_q, cam, surface=False)
                     rfilter.apply(DepthFrame(0.0, depth, cam), virt)
                     self.warm_up_seconds[i] = time.perf_counter() - t0
-                except BaseException as exc:
+                except BaseException as exc:  # reported to the main thread
                     errors.append(exc)
                     ready.set()
+                    renderer.close()
                     return
             ready.set()
             while True:
