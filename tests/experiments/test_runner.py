@@ -286,6 +286,7 @@ def test_replaying_the_refinement_on_the_log(relax_run):
         min_force_n=-1.0,
         switch_test=make_switch_test(sc),
         camera_std_m=sc.localization.refine_camera_std,
+        prior_gap_scale=sc.localization.refine_prior_gap_scale,
     )
     np.testing.assert_array_equal(again.ticks, ticks)
     assert again.links == tuple(str(x) for x in log["link_est"][ticks])

@@ -226,6 +226,43 @@ def test_far_prior_gives_none(refiner):
     assert refiner.refine(Q, np.zeros(7), np.array([5.0, 5.0, 5.0])) is None
 
 
+def test_prior_spreads_weigh_the_distance_to_each_prior(refiner):
+    # no residual: every surface point explains it, and a point's cost is its squared distance
+    # to its prior over that prior's spread squared (the nearest surface point wins)
+    model = refiner.robot
+    r = np.zeros(model.n)
+    priors = []
+    for link, off, seed in (("link5", 0.02, 3), ("link6", 0.04, 4)):
+        sp = sample_surface_point(model, Q, link, np.random.default_rng(seed))
+        priors.append(sp.position + off * sp.normal)  # off the surface, outwards
+    links = ["link5", "link6"]
+    plain = refiner.refine_any(Q, r, priors, links)
+    same = refiner.refine_any(Q, r, priors, links, prior_stds_m=[refiner.prior_std_m] * 2)
+    assert plain is not None and same is not None
+    assert same.cost == plain.cost and same.link == plain.link == "link5"  # the nearer prior
+    assert plain.cost == pytest.approx(plain.prior_offset_m**2 / refiner.prior_std_m**2)
+    # a tight spread on the nearer prior and a wide one on the other: the other wins
+    moved = refiner.refine_any(Q, r, priors, links, prior_stds_m=[0.01, 0.3])
+    assert moved is not None and moved.link == "link6"
+    assert moved.cost == pytest.approx(moved.prior_offset_m**2 / 0.3**2)
+    assert 0.03 < moved.prior_offset_m < 0.045
+    for bad in ([0.1], [0.1, 0.0], [0.1, np.inf], [0.1, -0.1]):
+        with pytest.raises(InputError, match="prior_stds_m"):
+            refiner.refine_any(Q, r, priors, links, prior_stds_m=bad)
+
+
+def test_camera_prior_stds():
+    from coexist.experiments.runner import camera_prior_stds
+
+    s = camera_prior_stds([0.0, 0.05, 0.0], [0.002, 0.01, 0.12], 0.1, 1.0)
+    np.testing.assert_allclose(s, np.hypot(0.1, [0.002, 0.05, 0.12]))
+    np.testing.assert_array_equal(camera_prior_stds([0.0, 0.3], [0.2, 0.0], 0.1, 0.0), 0.1)
+    with pytest.raises(InputError, match="direct distance"):
+        camera_prior_stds([0.0, 0.01], [0.0], 0.1, 1.0)
+    with pytest.raises(InputError, match="gap_scale"):
+        camera_prior_stds([0.0], [0.0], 0.1, -1.0)
+
+
 def test_bad_input(lwr, refiner):
     model = refiner.robot
     with pytest.raises(InputError, match="residual"):

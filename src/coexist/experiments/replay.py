@@ -23,7 +23,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from coexist.errors import InputError
-from coexist.experiments.runner import camera_prior_costs, make_refiner
+from coexist.experiments.runner import camera_prior_costs, camera_prior_stds, make_refiner
 from coexist.observer import ContactRefiner, LinkSwitchTest
 from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import Scenario
@@ -84,6 +84,7 @@ def replay_refinement(
     min_force_n: float = 1.0,
     switch_test: LinkSwitchTest | None = None,
     camera_std_m: float = 0.0,
+    prior_gap_scale: float = 0.0,
 ) -> ReplayResult:
     """Refine the camera's point of every ``step``-th logged tick with a detected contact and
     a true force over ``min_force_n`` [N], and measure both points against the truth.
@@ -103,6 +104,11 @@ def replay_refinement(
             ``[localization] refine_camera_std``; :func:`~coexist.experiments.runner.
             camera_prior_costs`) from the logged ``cand_distance`` [m]; 0, or a log without
             it: none.
+        prior_gap_scale: each prior's spread grows with the distance its obstacle stays from
+            it (the scenario's ``[localization] refine_prior_gap_scale``;
+            :func:`~coexist.experiments.runner.camera_prior_stds` of the refiner's
+            ``prior_std_m``) from the logged ``cand_distance``; 0, or a log without it: the
+            refiner's ``prior_std_m`` for every prior.
 
     Raises:
         InputError: missing signals, a log of another robot, ``step < 1`` (or > 1 with a
@@ -155,12 +161,23 @@ def replay_refinement(
             pts = np.asarray(log["cand_point"][k], dtype=float)
             keep = ~np.isnan(pts[:, 0])
             links = [str(x) or None for x in np.asarray(log["cand_link"][k])[keep]]
-            costs = None
-            if cam_d is not None and camera_std_m > 0:
+            costs = stds = None
+            if cam_d is not None:
                 dk = cam_d[k][keep]
-                costs = list(camera_prior_costs(dk[:, 0], dk[:, 1], camera_std_m))
+                if camera_std_m > 0:
+                    costs = list(camera_prior_costs(dk[:, 0], dk[:, 1], camera_std_m))
+                if prior_gap_scale > 0:
+                    stds = list(
+                        camera_prior_stds(dk[:, 0], dk[:, 1], refiner.prior_std_m, prior_gap_scale)
+                    )
             ref = refiner.refine_any(
-                q[k], r[k], list(pts[keep]), links, switch_test=switch_test, prior_costs=costs
+                q[k],
+                r[k],
+                list(pts[keep]),
+                links,
+                switch_test=switch_test,
+                prior_costs=costs,
+                prior_stds_m=stds,
             )
         else:
             ref = refiner.refine_any(q[k], r[k], [depth[k]], [link_d], switch_test=switch_test)

@@ -101,6 +101,30 @@ def camera_prior_costs(
     return (d**2 + (dd - dd.min()) ** 2) / std_m**2
 
 
+def camera_prior_stds(
+    distances: Sequence[float] | np.ndarray,
+    direct_distances: Sequence[float] | np.ndarray,
+    std_m: float,
+    gap_scale: float,
+) -> np.ndarray:
+    """Each camera candidate's spread as a prior of the refinement [m]:
+    ``sqrt(std_m^2 + (gap_scale * max(d, d_direct))^2)`` with ``d`` its depth-space distance
+    and ``d_direct`` its distance without the occlusion rule [m]
+    (:class:`~coexist.depth.ContactPoint`). A candidate the obstacle reaches locates the touch
+    to within ``std_m``; one whose obstacle stays ``d`` from it while the residual detects a
+    contact sees only the obstacle's nearest visible part, and the hidden touch may lie about
+    ``d`` further. ``gap_scale`` 0: ``std_m`` for every candidate."""
+    d = np.asarray(distances, dtype=float)
+    dd = np.asarray(direct_distances, dtype=float)
+    if d.shape != dd.shape or d.ndim != 1:
+        raise InputError(
+            f"one distance and one direct distance per candidate, got {d.shape}, {dd.shape}"
+        )
+    if not (std_m > 0 and gap_scale >= 0):
+        raise InputError(f"std_m must be > 0 and gap_scale >= 0, got {std_m}, {gap_scale}")
+    return np.hypot(std_m, gap_scale * np.maximum(d, dd))
+
+
 def refine_from_candidates(
     refiner: ContactRefiner,
     q: np.ndarray,
@@ -113,6 +137,7 @@ def refine_from_candidates(
     previous: np.ndarray | None = None,
     switch_test: LinkSwitchTest | None = None,
     camera_costs: Sequence[float] | np.ndarray | None = None,
+    camera_stds: Sequence[float] | np.ndarray | None = None,
 ) -> tuple[Refinement | None, float]:
     """The refinement that best explains the residual ``r`` [Nm] at ``q`` [rad] from the
     camera's candidate points (world [m], nearest first) on ``links``, and the seconds spent.
@@ -133,11 +158,13 @@ def refine_from_candidates(
     refiner's ``switch_cost``); ``previous``: that refinement's point carried to ``q`` (the
     refiner's ``track_std_m``); ``switch_test``: the contact's link test (the scenario's
     ``refine_switch_evidence``), updated by the refinement; ``camera_costs``: one prior cost
-    per candidate (:func:`camera_prior_costs`; None: none)."""
+    per candidate (:func:`camera_prior_costs`; None: none); ``camera_stds``: one prior spread
+    per candidate [m] (:func:`camera_prior_stds`; None: the refiner's ``prior_std_m``)."""
     order = prior_order(len(points), chosen, max_priors)
     pts, lks = [points[i] for i in order], [links[i] for i in order]
     costs = None if camera_costs is None else [float(camera_costs[i]) for i in order]
-    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous, switch_test, costs)
+    stds = None if camera_stds is None else [float(camera_stds[i]) for i in order]
+    ref = refiner.refine_any(q, r, pts, lks, stay_on, previous, switch_test, costs, stds)
     return ref, 0.0 if ref is None else ref.seconds
 
 
@@ -518,11 +545,14 @@ def run_scenario(
                     prev = None
                     if stay_link is not None:  # the material point, where it is now
                         prev = _to_world(model, s.q, stay_link, stay_local)
-                    cam_costs = camera_prior_costs(
-                        [p.distance for p in last_points],
-                        [p.direct_distance for p in last_points],
-                        lc.refine_camera_std,
-                    )
+                    dists = [p.distance for p in last_points]
+                    directs = [p.direct_distance for p in last_points]
+                    cam_costs = camera_prior_costs(dists, directs, lc.refine_camera_std)
+                    cam_stds = None
+                    if lc.refine_prior_gap_scale > 0:
+                        cam_stds = camera_prior_stds(
+                            dists, directs, lc.refine_prior_std, lc.refine_prior_gap_scale
+                        )
                     ref, spent = refine_from_candidates(
                         refiner,
                         s.q,
@@ -534,6 +564,7 @@ def run_scenario(
                         previous=prev,
                         switch_test=switch_test,
                         camera_costs=cam_costs,
+                        camera_stds=cam_stds,
                     )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3

@@ -305,6 +305,7 @@ class ContactRefiner:
         previous: np.ndarray | None = None,
         switch_test: LinkSwitchTest | None = None,
         prior_costs: Sequence[float] | None = None,
+        prior_stds_m: Sequence[float] | None = None,
     ) -> Refinement | None:
         """The cheapest of the refinements from several priors (e.g. the camera's candidates,
         each a prior of its own, with the link it put each on): each is searched as
@@ -317,7 +318,10 @@ class ContactRefiner:
         moment ago, carried with its link to ``q`` (world [m]; the ``track_std_m`` term);
         None: none. ``switch_test``: the contact's :class:`~coexist.observer.LinkSwitchTest`,
         updated with this refinement's ``link_costs``; the point is then the cheapest on the
-        link it keeps (None: on the cheapest link).
+        link it keeps (None: on the cheapest link). ``prior_stds_m``: one spread ``sigma_d``
+        per prior [m] (e.g. :func:`~coexist.experiments.runner.camera_prior_stds`: a camera
+        point whose obstacle does not reach it locates a hidden touch less well); None:
+        ``prior_std_m`` for every prior.
 
         Returns:
             The refinement (its ``prior_offset_m`` from its own prior, its ``seconds`` the
@@ -349,27 +353,38 @@ class ContactRefiner:
                     f"prior_costs must be one finite cost >= 0 per prior ({len(priors)}), "
                     f"got {prior_costs}"
                 )
+        stds = np.full(len(priors), self.prior_std_m)
+        if prior_stds_m is not None:
+            stds = np.asarray(prior_stds_m, dtype=float)
+            if stds.shape != (len(priors),) or not np.all(np.isfinite(stds) & (stds > 0)):
+                raise InputError(
+                    f"prior_stds_m must be one positive finite spread per prior "
+                    f"({len(priors)}) [m], got {prior_stds_m}"
+                )
         best: _Found | None = None
         best_prior = np.zeros(3)
         # for a switch test, per link: the cheapest coarse sample over all priors, and the
         # prior it came from
-        per_link: dict[str, tuple[_Found, np.ndarray, str | None, float]] = {}
-        for prior_in, link, extra in zip(priors, links, extras.tolist(), strict=True):
+        per_link: dict[str, tuple[_Found, np.ndarray, str | None, float, float]] = {}
+        for prior_in, link, extra, std in zip(
+            priors, links, extras.tolist(), stds.tolist(), strict=True
+        ):
+            spread = 1.0 / std**2  # [1/m^2]
             prior = np.asarray(prior_in, dtype=float)
             if prior.shape != (3,) or not np.all(np.isfinite(prior)):
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
             if link is not None and link not in self._coarse:
                 raise UnknownNameError("candidate link", link, self.links)
-            found_on = self._search(q, r, prior, link, self._coarse, None, stay_on, track)
+            found_on = self._search(q, r, prior, link, self._coarse, None, stay_on, track, spread)
             if not found_on:
                 continue
             if switch_test is not None:
                 for name, f in found_on.items():
                     held = per_link.get(name)
                     if held is None or f[0] + extra < held[0][0] + held[3]:
-                        per_link[name] = (f, prior, link, extra)
+                        per_link[name] = (f, prior, link, extra, spread)
             coarse = min(found_on.values(), key=lambda f: f[0])
-            found = _plus(self._fine_pass(q, r, prior, link, coarse, stay_on, track), extra)
+            found = _plus(self._fine_pass(q, r, prior, link, coarse, stay_on, track, spread), extra)
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:
@@ -379,9 +394,9 @@ class ContactRefiner:
             # each link's cheapest point after the fine pass around its coarse best: coarse
             # costs alone differ between links by where their samples happen to fall
             fine_on = {best[1]: (best, best_prior)}
-            for name, (coarse, prior, prior_link, extra) in per_link.items():
+            for name, (coarse, prior, prior_link, extra, spread) in per_link.items():
                 if name != best[1]:
-                    f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track)
+                    f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track, spread)
                     fine_on[name] = (_plus(f, extra), prior)
             link_costs = {name: v[0][0] for name, v in fine_on.items()}
             best, best_prior = fine_on[switch_test.update(link_costs)]
@@ -409,10 +424,11 @@ class ContactRefiner:
         coarse: _Found,
         stay_on: str | None,
         track: tuple[np.ndarray, float],
+        spread: float,
     ) -> _Found:
         """The cheaper of the coarse best and the best fine sample around it, on its link."""
         reach = (coarse[1], coarse[2], 1.5 * self.spacing)
-        fine = self._search(q, r, prior, prior_link, self._fine, reach, stay_on, track)
+        fine = self._search(q, r, prior, prior_link, self._fine, reach, stay_on, track, spread)
         f = fine.get(coarse[1])
         return f if f is not None and f[0] <= coarse[0] else coarse
 
@@ -426,11 +442,14 @@ class ContactRefiner:
         around: tuple[str, np.ndarray, float] | None,
         stay_on: str | None = None,
         track: tuple[np.ndarray, float] = (np.zeros(3), 0.0),
+        spread: float | None = None,
     ) -> dict[str, _Found]:
         """Per link, (cost, link, point, normal) of its cheapest admissible sample (links
         without one left out): within ``radius`` of the prior, or within ``around = (link,
         centre, reach)``; ``track``: (previous point, 1 / track_std_m^2), the second 0 when
-        there is none."""
+        there is none; ``spread``: the prior's 1 / sigma_d^2 [1/m^2] (None: of
+        ``prior_std_m``)."""
+        inv_sd2 = 1.0 / self.prior_std_m**2 if spread is None else spread
         prev, inv_st2 = track
         best: dict[str, _Found] = {}
         if around is None:
@@ -460,7 +479,7 @@ class ContactRefiner:
                     r,
                     self._w,
                     self._eps_w,
-                    1.0 / self.prior_std_m**2,
+                    inv_sd2,
                     self.min_push_cos,
                     extra,
                     prev,
@@ -484,7 +503,7 @@ class ContactRefiner:
             if not ok.any():
                 continue
             dp = pw - prior
-            cost = un2 + np.einsum("ki,ki->k", dp, dp) / self.prior_std_m**2 + extra
+            cost = un2 + np.einsum("ki,ki->k", dp, dp) * inv_sd2 + extra
             if inv_st2 > 0:
                 dt = pw - prev
                 cost = cost + np.einsum("ki,ki->k", dt, dt) * inv_st2

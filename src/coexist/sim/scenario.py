@@ -214,6 +214,10 @@ class LocalizationConfig:
     # candidate pays (d^2 + (d_direct - min d_direct)^2) / std^2, d its depth-space distance,
     # d_direct the one without the occlusion rule (docs/scenarios.md)
     refine_camera_std: float = 0.03
+    # each camera candidate a prior of spread sqrt(refine_prior_std^2 + (scale * gap)^2), the
+    # gap the distance its obstacle stays from it (a hidden touch may lie that much further;
+    # coexist.experiments.runner.camera_prior_stds) [-]; 0: refine_prior_std for all
+    refine_prior_gap_scale: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -326,6 +330,7 @@ def _validate(sc: Scenario) -> None:
         ("refine_other_link_cost", "a finite number >= 0"),
         ("refine_switch_evidence", "a finite number >= 0 (0: off)"),
         ("refine_camera_std", "a finite length >= 0 [m] (0: off)"),
+        ("refine_prior_gap_scale", "a finite number >= 0 (0: off)"),
     ):
         value = getattr(sc.localization, key)
         if not (math.isfinite(value) and value >= 0):
