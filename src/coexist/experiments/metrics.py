@@ -31,7 +31,10 @@ Keys (stable; units in the names):
   contact Jacobian has full rank (3 observable force directions, as in the observer's
   validation on links 4-7), with ``force.full_rank_fraction`` the share of those ticks.
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
-  those states [m] (idle: after the first second and away from a resume by 1 s).
+  those states [m], away from a resume (a return to idle) by 1 s: a relax that begins while
+  the arm is still blending back onto its path after an abort inherits that path error (idle:
+  also after the first second). ``task.error_m_max_relax_all``: the same over every relax
+  tick.
 - ``states``: list of ``{t, state}`` at each change of controller state.
 - ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms] (a
   contact point estimate with its refinement, made while a contact is detected unless
@@ -139,14 +142,15 @@ def compute_metrics(
         full_rank_rel = list(frel[log["force_true_rank"][fsel] == 3])
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
-    # idle ticks away from the start and from a return to idle (the resume blend)
-    settled = np.ones_like(det)
-    settled &= t > 1.0
+    # ticks away from a return to idle (the resume blend, whose path error is the abort's);
+    # idle ones also away from the start
+    resumed = np.zeros_like(det)
     for ch in state_changes(t, state):
         if ch["state"] == ControlState.IDLE.value:
-            settled &= ~((t >= ch["t"]) & (t < ch["t"] + 1.0))
-    idle = (state == idle_code) & settled
-    relax = state == relax_code
+            resumed |= (t >= ch["t"]) & (t < ch["t"] + 1.0)
+    idle = (state == idle_code) & ~resumed & (t > 1.0)
+    relax_all = state == relax_code
+    relax = relax_all & ~resumed
     te = log["task_error"]
 
     def med(x: Any) -> float | None:
@@ -178,6 +182,7 @@ def compute_metrics(
         "force.samples": int(fsel.sum()),
         "task.error_m_max_idle": mx(te[idle]),
         "task.error_m_max_relax": mx(te[relax]),
+        "task.error_m_max_relax_all": mx(te[relax_all]),
         "states": state_changes(t, state),
         "timing.contact_ms_median": med(contact_ms),
         "timing.control_ms_median": med(control_ms),

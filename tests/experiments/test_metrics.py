@@ -1,0 +1,50 @@
+"""compute_metrics on a made-up log whose answers are known."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from coexist.control.contact_controller import ControlState
+from coexist.experiments.metrics import STATES, compute_metrics
+
+
+def _log(states: list[tuple[float, ControlState]], task_error: np.ndarray, t: np.ndarray) -> dict:
+    n = t.size
+    code = np.zeros(n, int)
+    for t0, s in states:
+        code[t >= t0] = STATES.index(s)
+    return {
+        "t": t,
+        "force_true": np.zeros((n, 3)),
+        "detected": np.zeros(n, bool),
+        "point_est": np.full((n, 3), np.nan),
+        "point_error": np.full(n, np.nan),
+        "link_touched": np.zeros(n, bool),
+        "point_error_depth": np.full(n, np.nan),
+        "link_touched_depth": np.zeros(n, bool),
+        "force_est": np.zeros((n, 3)),
+        "force_obs_basis": np.zeros((n, 3, 3)),
+        "force_true_point": np.full((n, 3), np.nan),
+        "force_true_rank": np.zeros(n, int),
+        "state": code,
+        "task_error": task_error,
+    }
+
+
+def test_task_errors_leave_out_the_resume_after_an_abort() -> None:
+    t = np.arange(0.0, 10.0, 0.005)
+    te = np.full(t.size, 1e-4)
+    I, R, A = ControlState.IDLE, ControlState.RELAX, ControlState.ABORT
+    states = [(0.0, I), (3.0, A), (5.0, I), (5.2, R), (5.8, I), (7.0, R), (8.0, I)]
+    te[(t >= 3.0) & (t < 5.0)] = 0.2  # the abort leaves the path
+    te[(t >= 5.0) & (t < 5.8)] = 0.02  # and blends back onto it: a relax begins meanwhile
+    te[(t >= 7.0) & (t < 8.0)] = 0.001  # a relax of its own
+    te[(t >= 0.0) & (t < 0.5)] = 0.05  # the start
+    m = compute_metrics(_log(states, te, t), 10.0, [], [])
+    assert m["task.error_m_max_relax"] == pytest.approx(0.001)
+    assert m["task.error_m_max_relax_all"] == pytest.approx(0.02)
+    assert m["task.error_m_max_idle"] == pytest.approx(1e-4)  # not the start, not the blend
+    seq = ["idle", "abort", "idle", "relax", "idle", "relax", "idle"]
+    assert [s["state"] for s in m["states"]] == seq
+    assert m["detection.false_alarms"] == 0 and m["detection.missed"] == 0
