@@ -162,14 +162,11 @@ def replay_refinement(
             keep = ~np.isnan(pts[:, 0])
             links = [str(x) or None for x in np.asarray(log["cand_link"][k])[keep]]
             costs = stds = None
-            if cam_d is not None:
+            if cam_d is not None:  # (0 for either setting: the plain priors, as in the run)
                 dk = cam_d[k][keep]
-                if camera_std_m > 0:
-                    costs = list(camera_prior_costs(dk[:, 0], dk[:, 1], camera_std_m))
-                if prior_gap_scale > 0:
-                    stds = list(
-                        camera_prior_stds(dk[:, 0], dk[:, 1], refiner.prior_std_m, prior_gap_scale)
-                    )
+                costs = list(camera_prior_costs(dk[:, 0], dk[:, 1], camera_std_m))
+                std = refiner.prior_std_m
+                stds = list(camera_prior_stds(dk[:, 0], dk[:, 1], std, prior_gap_scale))
             ref = refiner.refine_any(
                 q[k],
                 r[k],

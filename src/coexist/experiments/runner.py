@@ -77,6 +77,19 @@ def prior_order(n: int, chosen: int, max_priors: int = REFINE_PRIORS) -> list[in
     return [chosen, *(i for i in range(n) if i != chosen)][:max_priors]
 
 
+def _candidate_distances(
+    distances: Sequence[float] | np.ndarray, direct_distances: Sequence[float] | np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """The camera candidates' (k,) depth-space and direct distances [m], checked alike."""
+    d = np.asarray(distances, dtype=float)
+    dd = np.asarray(direct_distances, dtype=float)
+    if d.shape != dd.shape or d.ndim != 1:
+        raise InputError(
+            f"one distance and one direct distance per candidate, got {d.shape}, {dd.shape}"
+        )
+    return d, dd
+
+
 def camera_prior_costs(
     distances: Sequence[float] | np.ndarray,
     direct_distances: Sequence[float] | np.ndarray,
@@ -90,12 +103,7 @@ def camera_prior_costs(
     their links), the one the image supports better is the touch; where the camera cannot
     see the touch, its candidates are all at distance 0 and this cost is about even.
     ``std_m`` 0: no costs."""
-    d = np.asarray(distances, dtype=float)
-    dd = np.asarray(direct_distances, dtype=float)
-    if d.shape != dd.shape or d.ndim != 1:
-        raise InputError(
-            f"one distance and one direct distance per candidate, got {d.shape}, {dd.shape}"
-        )
+    d, dd = _candidate_distances(distances, direct_distances)
     if std_m <= 0 or d.size == 0:
         return np.zeros(d.shape)
     return (d**2 + (dd - dd.min()) ** 2) / std_m**2
@@ -114,12 +122,7 @@ def camera_prior_stds(
     to within ``std_m``; one whose obstacle stays ``d`` from it while the residual detects a
     contact sees only the obstacle's nearest visible part, and the hidden touch may lie about
     ``d`` further. ``gap_scale`` 0: ``std_m`` for every candidate."""
-    d = np.asarray(distances, dtype=float)
-    dd = np.asarray(direct_distances, dtype=float)
-    if d.shape != dd.shape or d.ndim != 1:
-        raise InputError(
-            f"one distance and one direct distance per candidate, got {d.shape}, {dd.shape}"
-        )
+    d, dd = _candidate_distances(distances, direct_distances)
     if not (std_m > 0 and gap_scale >= 0):
         raise InputError(f"std_m must be > 0 and gap_scale >= 0, got {std_m}, {gap_scale}")
     return np.hypot(std_m, gap_scale * np.maximum(d, dd))
@@ -548,11 +551,9 @@ def run_scenario(
                     dists = [p.distance for p in last_points]
                     directs = [p.direct_distance for p in last_points]
                     cam_costs = camera_prior_costs(dists, directs, lc.refine_camera_std)
-                    cam_stds = None
-                    if lc.refine_prior_gap_scale > 0:
-                        cam_stds = camera_prior_stds(
-                            dists, directs, lc.refine_prior_std, lc.refine_prior_gap_scale
-                        )
+                    cam_stds = camera_prior_stds(
+                        dists, directs, lc.refine_prior_std, lc.refine_prior_gap_scale
+                    )
                     ref, spent = refine_from_candidates(
                         refiner,
                         s.q,

@@ -147,31 +147,28 @@ class VisionPipeline:
         from coexist.sim.render import Renderer
 
         noise, k = self.noise, cam.intrinsics
-        try:
-            rng = np.random.default_rng(seed)
-            # depth only: no multisampling (the same depth)
-            renderer = Renderer(self.model, k.width, k.height, samples=0)
-            virtual = VirtualRenderer(
-                RobotModel(description, base_pose=base_pose), padding=padding, backend=backend
-            )
-            backgrounds = []
-            if background_data is not None:
-                opt = mujoco.MjvOption()
-                opt.geomgroup[1] = 0  # the robot's geoms
-                exact = renderer.depth(background_data, cam.name, opt)
-                shots = [
-                    DepthFrame(0.0, noise.apply(exact, k.near, k.far, rng), cam) for _ in range(5)
-                ]
-                backgrounds.append(BackgroundModel.from_frames(shots))
-            rfilter = RobotFilter(backend, backgrounds=backgrounds)
-        except BaseException as exc:  # reported to the main thread
-            errors.append(exc)
-            ready.set()
-            return
+        renderer: Renderer | None = None
         # the main thread's kernels run at the same time: a smaller numba team here
         with _shared_team():
-            if self.warm_up_q is not None:
-                try:
+            try:
+                rng = np.random.default_rng(seed)
+                # depth only: no multisampling (the same depth)
+                renderer = Renderer(self.model, k.width, k.height, samples=0)
+                virtual = VirtualRenderer(
+                    RobotModel(description, base_pose=base_pose), padding=padding, backend=backend
+                )
+                backgrounds = []
+                if background_data is not None:
+                    opt = mujoco.MjvOption()
+                    opt.geomgroup[1] = 0  # the robot's geoms
+                    exact = renderer.depth(background_data, cam.name, opt)
+                    shots = [
+                        DepthFrame(0.0, noise.apply(exact, k.near, k.far, rng), cam)
+                        for _ in range(5)
+                    ]
+                    backgrounds.append(BackgroundModel.from_frames(shots))
+                rfilter = RobotFilter(backend, backgrounds=backgrounds)
+                if self.warm_up_q is not None:
                     t0 = time.perf_counter()
                     # one frame of the initial state through every kernel, so that they are
                     # built (or loaded from numba's cache) before the loop; its own noise
@@ -183,11 +180,12 @@ class VisionPipeline:
                     virt = virtual.render(self.warm_up_q, cam, surface=False)
                     rfilter.apply(DepthFrame(0.0, depth, cam), virt)
                     self.warm_up_seconds[i] = time.perf_counter() - t0
-                except BaseException as exc:  # reported to the main thread
-                    errors.append(exc)
-                    ready.set()
+            except BaseException as exc:  # reported to the main thread
+                errors.append(exc)
+                ready.set()
+                if renderer is not None:
                     renderer.close()
-                    return
+                return
             ready.set()
             while True:
                 job = jobs.get()

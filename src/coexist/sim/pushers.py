@@ -264,7 +264,8 @@ class LinkPusher(Pusher):
         super().__init__(spec)
         self.park = np.asarray(park, dtype=float)
         self.pushes = list(pushes)
-        self._anchor: dict[int, np.ndarray] = {}
+        # per push, once it starts (all along with ``follow``): the spring targets from the
+        # link point (stand-off, deep, at the point)
         self._targets: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         # per push, what does not change while it runs (the callback runs at 1 kHz):
         # (start, end, unit direction, the pusher's extent along it)
@@ -300,11 +301,10 @@ class LinkPusher(Pusher):
             start, end, d, lead = self._fixed[i]
             if not start <= t < end:
                 continue
-            if i not in self._anchor or push.follow:
+            if i not in self._targets or push.follow:
                 p = self._link_point(world, push)
-                self._anchor[i] = p
                 # targets are for the pusher's leading surface: its centre trails by its
-                # extent (kept with the anchor: the callback runs at 1 kHz)
+                # extent (kept: the callback runs at 1 kHz)
                 self._targets[i] = (
                     p - d * (self.standoff + lead),
                     p + d * (push.depth - lead),
