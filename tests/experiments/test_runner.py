@@ -156,6 +156,9 @@ def test_force_at_the_true_contact(relax_run):
     assert np.median(seen) < 0.15
     assert m["force.rel_error_true_point_median"] > 0.05  # what the line of action hides
     assert m["force.full_rank_fraction"] == 0.0  # every touch of this run is on link 3
+    # no force prior by default: the estimate is eq. 5's
+    np.testing.assert_array_equal(log["force_est"], log["force_est_eq5"])
+    assert m["force.rel_error_eq5_median"] == m["force.rel_error_median"]
     assert m["force.rel_error_full_rank_median"] is None
 
 
@@ -300,3 +303,26 @@ def test_replaying_the_refinement_on_the_log(relax_run):
         replay_refinement(log, scenario_refiner(sc), step=0)
     with pytest.raises(InputError, match="step must be 1"):
         replay_refinement(log, refiner, step=2, switch_test=LinkSwitchTest(4.0))
+
+
+def test_normal_force_prior_fills_only_the_unobservable_part():
+    # on link 3 the prior adds to eq. 5 a force along the line through the shoulder's axes,
+    # which changes nothing of what the force explains of the residual (how much closer it
+    # comes to the truth depends on the friction: docs/scenarios.md)
+    data = {
+        **BASE,
+        "name": "t",
+        "duration": 4.5,
+        "observer": {**BASE["observer"], "force_prior": "normal"},
+        "pushers": [{**HAND, "friction": 0.1, "pushes": [_push("link3", 2.5, 4.0, 12.0)]}],
+    }
+    log = run_scenario(parse_scenario(data), progress=False).log
+    model = RobotModel(load_description("lwr4p"), WorldConfig().base_pose())
+    f_true = np.linalg.norm(log["force_true"], axis=1)
+    on = log["detected"] & (log["link_est"] == "link3") & (f_true > 3.0)
+    assert on.sum() > 50
+    added = log["force_est"][on] - log["force_est_eq5"][on]
+    assert np.median(np.linalg.norm(added, axis=1) / f_true[on]) > 0.05
+    for k, a in zip(np.flatnonzero(on), added, strict=True):
+        Jc = model.contact_jacobian(log["q"][k], "link3", log["point_est"][k])
+        assert np.linalg.norm(Jc.T @ a) < 1e-9 * max(1.0, np.linalg.norm(a))

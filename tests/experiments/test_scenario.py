@@ -102,6 +102,14 @@ def test_builtin_paper_scenario_has_the_papers_events():
             r"localization.refine_camera_std: must be a finite length >= 0",
         ),
         ({"localization": {"cell": 0.1}}, r"localization.cell: .* small against the padding"),
+        (
+            {"pushers": [{"name": "h", "friction": -0.5}]},
+            r"pushers\[0\].friction: must be a finite coefficient >= 0",
+        ),
+        (
+            {"observer": {"force_prior": "cone"}},
+            r"observer.force_prior: 'cone' unknown; choose from none, normal",
+        ),
     ],
 )
 def test_bad_scenarios_name_the_key(data, message):

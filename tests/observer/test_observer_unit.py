@@ -6,7 +6,13 @@ import numpy as np
 import pytest
 
 from coexist.errors import InputError
-from coexist.observer import CollisionDetector, MomentumObserver, detect_events, estimate_force
+from coexist.observer import (
+    CollisionDetector,
+    MomentumObserver,
+    complete_along_normal,
+    detect_events,
+    estimate_force,
+)
 from coexist.robot import load_robot
 
 
@@ -92,6 +98,79 @@ def test_force_on_link_2_gives_only_what_is_observable(lwr):
     # and adding an unobservable force changes nothing
     null = np.linalg.svd(J.T)[2][-1]  # force direction that moves no joint
     np.testing.assert_allclose(estimate_force(J, J.T @ (F + 10 * null)).force, est.force, atol=1e-9)
+
+
+def _link3_touch(lwr):
+    """The paper's posture; a point 7 cm off link 3's axis, its outward normal, eq. 5's J_c."""
+    q = np.array([0.0, 0.5, -0.6, -1.5, 0.0, 0.9, 0.0])
+    T = lwr.link_pose(q, "link3")
+    shoulder = lwr.link_pose(q, "link2")[:3, 3]
+    axis = T[:3, 2]
+    # square to link 3's axis, 0.07 m out, 0.27 m along it from the shoulder
+    radial = np.cross(axis, [0.0, 1.0, 0.0])
+    radial /= np.linalg.norm(radial)
+    base = shoulder + axis * float(np.dot(T[:3, 3] - shoulder, axis))
+    p = base + 0.07 * radial + 0.07 * axis
+    return q, p, radial, axis, lwr.contact_jacobian(q, "link3", p)
+
+
+def test_normal_prior_recovers_a_push_square_to_link_3(lwr):
+    q, p, n, axis, J = _link3_touch(lwr)
+    F = -12.0 * n  # pushed in, square to the surface
+    est = estimate_force(J, J.T @ F)
+    assert est.rank == 2  # the shoulder's axes meet: the line through them moves no joint
+    eq5_err = np.linalg.norm(est.force - F) / 12.0
+    assert eq5_err > 0.15  # what eq. 5 alone misses here
+    done = complete_along_normal(est, n)
+    np.testing.assert_allclose(done.force, F, atol=1e-9)
+    np.testing.assert_allclose(J.T @ done.force, J.T @ F, atol=1e-9)  # explains r as before
+    assert done.rank == 2 and done.observable is est.observable  # what was measured
+    np.testing.assert_allclose(complete_along_normal(est, -3.0 * n).force, F, atol=1e-9)
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.3, 0.6])
+def test_normal_prior_under_friction_is_bounded(lwr, mu):
+    q, p, n, axis, J = _link3_touch(lwr)
+    v = np.linalg.svd(J.T)[2][-1]
+    c2 = float(np.dot(v, n)) ** 2
+    for t in (axis, -axis):  # friction along the link, where the unobservable line runs
+        F = 10.0 * (-n + mu * t)
+        done = complete_along_normal(estimate_force(J, J.T @ F), n)
+        # the completion's tangential part is at most the true one (10 mu), and the two
+        # differ by a null-space force, whose tangential part bounds it by 1 / sqrt(1 - c^2)
+        assert np.linalg.norm(done.force - F) <= 2 * 10.0 * mu / np.sqrt(1 - c2) + 1e-9
+    # friction round the link moves the joints: observable, so recovered exactly
+    F = 10.0 * (-n + mu * np.cross(axis, n))
+    np.testing.assert_allclose(
+        complete_along_normal(estimate_force(J, J.T @ F), n).force, F, atol=1e-9
+    )
+
+
+def test_normal_prior_leaves_full_rank_and_caps_an_unobservable_normal(lwr):
+    q = np.array([0.2, 0.7, -0.4, -1.1, 0.3, 0.9, 0.1])
+    p4 = lwr.link_pose(q, "link4")[:3, 3] + [0.03, 0.05, 0.02]
+    J4 = lwr.contact_jacobian(q, "link4", p4)
+    est = estimate_force(J4, J4.T @ np.array([5.0, -12.0, 3.0]))
+    assert complete_along_normal(est, np.array([0.0, 0.0, 1.0])) is est
+    # a normal nearly along the unobservable line: the push's size is not inferred
+    q, p, n, axis, J = _link3_touch(lwr)
+    v = np.linalg.svd(J.T)[2][-1]
+    tilted = v + 0.05 * n
+    F = -10.0 * tilted / np.linalg.norm(tilted)
+    est = estimate_force(J, J.T @ F)
+    for gain in (0.5, 2.0):
+        added = complete_along_normal(est, tilted, max_gain=gain).force - est.force
+        nf0 = abs(float(np.dot(tilted, est.force))) / np.linalg.norm(tilted)
+        assert 0 < np.linalg.norm(added) <= gain * nf0 + 1e-12
+    with pytest.raises(InputError, match="normal must be a finite nonzero"):
+        complete_along_normal(est, np.zeros(3))
+    with pytest.raises(InputError, match="normal must be a finite nonzero"):
+        complete_along_normal(est, np.array([np.nan, 0.0, 1.0]))
+    with pytest.raises(InputError, match="max_gain"):
+        complete_along_normal(est, n, max_gain=0.0)
+    both = estimate_force([J, J4], np.zeros(7))
+    with pytest.raises(InputError, match=r"one contact's force \(3,\)"):
+        complete_along_normal(both, n)
 
 
 def test_wrench_option(lwr):

@@ -54,3 +54,41 @@ def test_shove_then_hold(hold_depth: float | None) -> None:
         np.testing.assert_allclose(tg[t], p + d * (held - lead), atol=1e-9)
     assert (tg[4.3] - p) @ d < -lead - pusher.standoff  # withdrawn along the push, back past
     np.testing.assert_allclose(tg[5.5], PARK, atol=1e-12)  # parked once the push is over
+
+
+@pytest.mark.parametrize("mu", [0.1, 0.5])
+def test_contact_has_the_pushers_friction(mu: float) -> None:
+    # MuJoCo mixes two geoms' frictions by their maximum (the robot's is 1) and averages their
+    # time constants unless priorities differ: the pusher's must be the ones in force
+    push = PushConfig(
+        link="link3",
+        start=0.0,
+        contact=1.5,
+        release=3.0,
+        point=(0.0, 0.0, 0.07),
+        direction=(0.0, 1.0, 0.0),
+        depth=0.1,
+    )
+    spec = PusherSpec(
+        "hand",
+        "capsule",
+        (0.045, 0.12),
+        (Waypoint(0.0, PARK),),
+        axis=(0, 1, 0),
+        friction=mu,
+        contact_timeconst=0.04,
+    )
+    pusher = LinkPusher(spec, PARK, [push])
+    world = World(load_description("lwr4p"), build_extra=pusher.build)
+    pusher.attach(world)
+    gid = world.model.geom(pusher.geom_name).id
+    seen = []
+    while world.data.time < 2.5:
+        world.step_control_period()
+        d = world.data
+        for i in range(d.ncon):
+            c = d.contact[i]
+            if gid in (c.geom1, c.geom2):
+                seen.append((float(c.friction[0]), float(c.solref[0])))
+    assert seen, "the pusher never touched the arm"
+    np.testing.assert_allclose(seen, [(mu, 0.04)] * len(seen))

@@ -23,6 +23,9 @@ Keys (stable; units in the names):
   true force that the contact Jacobian can observe (projections on the observable subspace;
   SPEC section 2: only components outside the null space of ``J_c^T`` are observable, e.g. on
   the LWR4+'s link 3).
+- ``force.rel_error_eq5_median``: ``force.rel_error_median`` of SPEC eq. 5's minimum-norm
+  force at the estimated point, before the force prior (``[observer] force_prior``) fills in
+  what it cannot observe; the same figure when there is no prior; null for older logs.
 - ``force.rel_error_true_point_median``: the relative error of SPEC eq. 5 evaluated at the
   true contact (its main link and force-weighted point) with the same residual, on the same
   ticks: the share of the force error that no localisation removes (unobservable directions,
@@ -132,6 +135,10 @@ def compute_metrics(
         if n > 1.0:  # the estimate's observable part against the truth's
             Fe = B @ (B.T @ log["force_est"][k])
             obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
+    eq5_rel: list[float] = []
+    if "force_est_eq5" in log:  # logs from before the force prior lack it
+        e5 = np.linalg.norm(log["force_est_eq5"][fsel] - log["force_true"][fsel], axis=1)
+        eq5_rel = list(e5 / f_true[fsel])
     true_point_rel: list[float] = []
     full_rank_rel: list[float] = []
     has_true_point = "force_true_point" in log  # logs from before it was recorded lack it
@@ -174,6 +181,7 @@ def compute_metrics(
         "force.error_n_median": med(ferr),
         "force.rel_error_median": med(frel),
         "force.rel_error_observable_median": med(obs_rel),
+        "force.rel_error_eq5_median": med(eq5_rel),
         "force.rel_error_true_point_median": med(true_point_rel),
         "force.rel_error_full_rank_median": med(full_rank_rel),
         "force.full_rank_fraction": (

@@ -47,6 +47,7 @@ from coexist.observer import (
     LinkSwitchTest,
     MomentumObserver,
     Refinement,
+    complete_along_normal,
     estimate_force,
     isolate_contact,
 )
@@ -464,6 +465,7 @@ def run_scenario(
         nz = _joint_noise(sc).sampler(model.n, sc.seed)
         loc_period = 1.0 / lc.rate_hz
         next_loc = 0.0
+        complete = sc.observer.force_prior == "normal"
         log = RunLog()
         contact_ms: list[float] = []
         control_ms: list[float] = []
@@ -510,6 +512,7 @@ def run_scenario(
             # the last candidates, with their time stamp: the controller decides when they are
             # too old (ControllerConfig.point_timeout, 100 ms)
             force = np.zeros(3)
+            force_eq5: np.ndarray | None = None  # eq. 5's minimum-norm force, before completion
             basis = np.zeros((3, 3))
             # the priors the refinement starts from, as refine_from_candidates orders them
             cand_point = np.full((REFINE_PRIORS, 3), np.nan)
@@ -571,6 +574,9 @@ def run_scenario(
                         contact_ms[-1] += spent * 1e3
                     if ref is not None:
                         c_link, c_pos, est = ref.link, ref.position, ref.estimate
+                        if complete:  # the part eq. 5 cannot see, from the surface normal
+                            force_eq5 = est.force
+                            est = complete_along_normal(est, ref.normal)
                         stay_link = ref.link
                         stay_local = _to_link(model, s.q, ref.link, ref.position)
                         if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
@@ -578,6 +584,8 @@ def run_scenario(
                             # even while the camera sees nothing near the arm
                             point_t = s.t
                 force = est.force
+                if force_eq5 is None:
+                    force_eq5 = force
                 basis[:, : est.rank] = est.observable
             cin = ContactInput(
                 force,
@@ -632,6 +640,7 @@ def run_scenario(
                 cd=d.ratio,
                 detected=d.detected,
                 force_est=force,
+                force_est_eq5=force if force_eq5 is None else force_eq5,
                 force_true=f_true,
                 force_true_point=f_true_point,
                 force_true_rank=rank_true,

@@ -9,7 +9,7 @@ from coexist.observer.collision_detector import (
 )
 from coexist.observer.contact_isolation import Isolation, isolate_contact
 from coexist.observer.contact_refiner import ContactRefiner, Refinement
-from coexist.observer.force_estimator import ForceEstimate, estimate_force
+from coexist.observer.force_estimator import ForceEstimate, complete_along_normal, estimate_force
 from coexist.observer.link_switch_test import LinkSwitchTest
 from coexist.observer.momentum_observer import MomentumObserver
 
@@ -25,6 +25,7 @@ __all__ = [
     "Refinement",
     "Thresholds",
     "calibrate",
+    "complete_along_normal",
     "detect_events",
     "estimate_force",
     "isolate_contact",

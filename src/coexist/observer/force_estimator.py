@@ -8,6 +8,8 @@ the observable subspace, and report that subspace: nothing unobservable is inven
 
 from __future__ import annotations
 
+__all__ = ["ForceEstimate", "complete_along_normal", "estimate_force"]
+
 import math
 from collections.abc import Sequence
 from typing import NamedTuple
@@ -81,3 +83,48 @@ def estimate_force(
     residual = math.sqrt(e.dot(e))
     cond = float(sk[0] / sk[-1]) if rank else float("inf")
     return ForceEstimate(force, Vk, rank, s, cond, residual)
+
+
+def complete_along_normal(
+    estimate: ForceEstimate, normal: np.ndarray, max_gain: float = 2.0
+) -> ForceEstimate:
+    """``estimate`` with its unobservable part taken from the contact's surface normal.
+
+    Of the forces ``F = F_0 + N a`` that explain the residual as ``F_0`` does (``F_0`` the
+    minimum-norm estimate, ``N`` an orthonormal basis of the null space of ``J_c^T``), the one
+    with the smallest component tangent to the surface: a contact force within a friction cone
+    lies near the normal. With ``c = N^T n``, ``n`` the unit normal, that is
+    ``a = c (n . F_0) / (1 - |c|^2)``: nothing is added where the normal is observable
+    (``c = 0``) or ``F_0`` has no normal component. Where the normal is (nearly) unobservable
+    itself the push's size cannot be inferred: the denominator is kept at ``>= 1 / max_gain``,
+    so the added force is at most ``max_gain |n . F_0|``.
+
+    Args:
+        estimate: one contact's estimate from :func:`estimate_force`, force (3,).
+        normal: (3,) surface normal at the contact point (either sign; need not be unit).
+        max_gain: the denominator ``1 - |c|^2`` is kept ``>= 1 / max_gain`` [-], > 0.
+
+    Returns:
+        the same estimate with ``force`` completed; ``observable``, ``rank`` and the rest
+        still describe what the residual measured.
+    """
+    f0 = estimate.force
+    if f0.shape != (3,):
+        raise InputError(f"one contact's force (3,) is needed, got {f0.shape}")
+    n = np.asarray(normal, dtype=float)
+    nn = float(np.linalg.norm(n)) if n.shape == (3,) else float("nan")
+    if not (math.isfinite(nn) and nn > 0):
+        raise InputError(f"normal must be a finite nonzero (3,) vector, got {normal!r}")
+    if not max_gain > 0:
+        raise InputError(f"max_gain must be > 0, got {max_gain}")
+    if estimate.rank >= 3:
+        return estimate
+    n = n / nn
+    V = estimate.observable  # (3, rank)
+    # the null-space direction nearest to n, scaled: N c = n - V V^T n
+    nc = n - V @ (V.T @ n)
+    c2 = float(nc.dot(nc))
+    if c2 < 1e-12:
+        return estimate
+    a = float(n.dot(f0)) / max(1.0 - c2, 1.0 / max_gain)
+    return estimate._replace(force=f0 + a * nc)

@@ -52,9 +52,11 @@ class PusherSpec:
         max_force: spring force cap [N].
         waypoints: targets over time, linearly interpolated; before the first and after the
             last the pusher holds the end targets.
-        friction: sliding friction coefficient with the robot [-].
-        contact_timeconst: MuJoCo contact time constant of the pusher's surface [s]
-            (critically damped): a soft surface like a hand, 30 ms; MuJoCo's default is 20 ms.
+        friction: sliding friction coefficient of the pusher's contacts, with the robot
+            and anything else [-] (a dry hand on a robot's plastic or painted cover: about
+            0.5-1).
+        contact_timeconst: MuJoCo time constant of the pusher's contacts [s] (critically
+            damped): a soft surface like a hand, 25 ms; MuJoCo's default is 20 ms.
     """
 
     name: str
@@ -68,8 +70,8 @@ class PusherSpec:
     max_force: float = 30.0
     compliance: float = 300.0
     contact_mass: float = 0.05
-    friction: float = 0.1
-    contact_timeconst: float = 0.03
+    friction: float = 1.0
+    contact_timeconst: float = 0.025
     rgba: tuple[float, float, float, float] = (0.9, 0.75, 0.6, 1.0)
 
     def __post_init__(self) -> None:
@@ -181,6 +183,10 @@ class Pusher:
             mass=sp.contact_mass,
             rgba=list(sp.rgba),
             friction=[sp.friction, 0.005, 0.0001],
+            # MuJoCo takes the larger of two geoms' frictions (the robot's: 1) and averages
+            # their time constants unless one geom has the higher priority: this one's are
+            # the contact's
+            priority=1,
             solref=[sp.contact_timeconst, 1.0],
             contype=OBSTACLE_CONTYPE,
             conaffinity=OBSTACLE_CONAFFINITY,

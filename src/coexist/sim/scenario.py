@@ -170,6 +170,10 @@ class ObserverConfig:
     calibration_s: float = 6.0  # contact-free run of the task used to calibrate [s]
     margin: float = 2.0  # r_low = margin * max |r| + floor on that run
     floor: float = 0.1  # [Nm]
+    # beyond the paper: the force's part eq. 5 cannot observe, from the refined contact point's
+    # surface normal ("normal", coexist.observer.complete_along_normal), or left zero ("none":
+    # eq. 5; docs/scenarios.md has the measurements behind this default)
+    force_prior: str = "none"
 
 
 @dataclass(frozen=True)
@@ -253,8 +257,8 @@ class PusherConfig:
     max_force: float = 30.0  # [N]
     compliance: float = 300.0  # soft mount of the contact body (a hand's softness) [N/m]
     contact_mass: float = 0.05  # [kg]
-    friction: float = 0.1
-    contact_timeconst: float = 0.03  # softness of the pusher's surface [s]
+    friction: float = 1.0  # sliding friction of its contacts [-] (docs/scenarios.md)
+    contact_timeconst: float = 0.025  # time constant of its contacts (softness) [s]
     kind: str = "hand"  # hand | box | object (labels in plots)
     pushes: tuple[PushConfig, ...] = ()
 
@@ -285,6 +289,7 @@ class Scenario:
 TASK_TYPES = ("hexagon", "waypoints", "point_to_point")
 SHAPES = ("sphere", "capsule", "box")
 LOCALIZE_WHEN = ("contact", "always")
+FORCE_PRIORS = ("none", "normal")
 
 
 def _validate(sc: Scenario) -> None:
@@ -308,6 +313,11 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}].rate_hz: must be > 0, got {c.rate_hz}")
     if not 0 <= sc.mass_spread < 0.5:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
+    if sc.observer.force_prior not in FORCE_PRIORS:
+        raise ConfigError(
+            f"observer.force_prior: {sc.observer.force_prior!r} unknown; choose from "
+            f"{', '.join(FORCE_PRIORS)}"
+        )
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
     if sc.localization.when not in LOCALIZE_WHEN:
@@ -368,6 +378,10 @@ def _validate(sc: Scenario) -> None:
         need = {"sphere": 1, "capsule": 2, "box": 3}[p.shape]
         if len(p.size) != need or min(p.size) <= 0:
             raise ConfigError(f"{where}.size: a {p.shape} needs {need} positive values [m]")
+        if not (math.isfinite(p.friction) and p.friction >= 0):
+            raise ConfigError(
+                f"{where}.friction: must be a finite coefficient >= 0, got {p.friction}"
+            )
         last = -1.0
         for j, push in enumerate(p.pushes):
             w = f"{where}.pushes[{j}]"
