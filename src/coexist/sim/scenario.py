@@ -192,7 +192,7 @@ class LocalizationConfig:
     background: bool = True  # model the empty scene so table/walls are not obstacles
     # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
     residual_refine: bool = True
-    refine_prior_std: float = 0.1  # spread of the depth point around the contact [m]
+    refine_prior_std: float = 0.05  # spread of the depth point around the contact [m]
     refine_radius: float = 0.45  # search radius around the depth point [m] (docs/scenarios.md)
     # the residual's noise sigma_r [Nm], one value or one per joint; None: the calibration
     # run's residual spread (RMS over the joints) times refine_residual_scale
@@ -221,7 +221,7 @@ class LocalizationConfig:
     # each camera candidate a prior of spread sqrt(refine_prior_std^2 + (scale * gap)^2), the
     # gap the distance its obstacle stays from it (a hidden touch may lie that much further;
     # coexist.experiments.runner.camera_prior_stds) [-]; 0: refine_prior_std for all
-    refine_prior_gap_scale: float = 1.0
+    refine_prior_gap_scale: float = 2.0
 
 
 @dataclass(frozen=True)
