@@ -3,6 +3,8 @@ withdraw, in the MuJoCo world."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -15,22 +17,21 @@ from coexist.sim.world import World
 PARK = np.array([-0.3, -1.0, 0.65])
 
 
-def _targets(hold_depth: float | None) -> tuple[LinkPusher, World, dict[float, np.ndarray]]:
-    push = PushConfig(
-        link="link3",
-        start=0.0,
-        contact=1.5,
-        release=4.0,
-        end=5.0,
-        point=(0.0, 0.0, 0.07),
-        direction=(0.0, 1.0, 0.0),
-        depth=0.16,
-        hold_depth=hold_depth,
+def _on_link3(spec: PusherSpec, **push: Any) -> tuple[LinkPusher, World]:
+    """``spec`` pushing link 3 along +y from 1.5 s (``push``: the rest of its PushConfig), in
+    the LWR4+ world."""
+    config = PushConfig(
+        link="link3", start=0.0, contact=1.5, point=(0.0, 0.0, 0.07), direction=(0, 1, 0), **push
     )
-    spec = PusherSpec("box", "box", (0.07, 0.07, 0.07), (Waypoint(0.0, PARK),), axis=(0, 0, 1))
-    pusher = LinkPusher(spec, PARK, [push])
+    pusher = LinkPusher(spec, PARK, [config])
     world = World(load_description("lwr4p"), build_extra=pusher.build)
     pusher.attach(world)
+    return pusher, world
+
+
+def _targets(hold_depth: float | None) -> tuple[LinkPusher, World, dict[float, np.ndarray]]:
+    spec = PusherSpec("box", "box", (0.07, 0.07, 0.07), (Waypoint(0.0, PARK),), axis=(0, 0, 1))
+    pusher, world = _on_link3(spec, release=4.0, end=5.0, depth=0.16, hold_depth=hold_depth)
     out = {}
     for t in (0.0, 1.5, 2.0, 2.5, 3.9, 4.3, 5.5):
         world.data.time = t
@@ -60,15 +61,6 @@ def test_shove_then_hold(hold_depth: float | None) -> None:
 def test_contact_has_the_pushers_friction(mu: float) -> None:
     # MuJoCo mixes two geoms' frictions by their maximum (the robot's is 1) and averages their
     # time constants unless priorities differ: the pusher's must be the ones in force
-    push = PushConfig(
-        link="link3",
-        start=0.0,
-        contact=1.5,
-        release=3.0,
-        point=(0.0, 0.0, 0.07),
-        direction=(0.0, 1.0, 0.0),
-        depth=0.1,
-    )
     spec = PusherSpec(
         "hand",
         "capsule",
@@ -78,9 +70,7 @@ def test_contact_has_the_pushers_friction(mu: float) -> None:
         friction=mu,
         contact_timeconst=0.04,
     )
-    pusher = LinkPusher(spec, PARK, [push])
-    world = World(load_description("lwr4p"), build_extra=pusher.build)
-    pusher.attach(world)
+    pusher, world = _on_link3(spec, release=3.0, depth=0.1)
     gid = world.model.geom(pusher.geom_name).id
     seen = []
     while world.data.time < 2.5:
