@@ -584,8 +584,6 @@ def run_scenario(
                             # even while the camera sees nothing near the arm
                             point_t = s.t
                 force = est.force
-                if force_eq5 is None:
-                    force_eq5 = force
                 basis[:, : est.rank] = est.observable
             cin = ContactInput(
                 force,
