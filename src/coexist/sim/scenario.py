@@ -206,7 +206,7 @@ class LocalizationConfig:
     refine_spacing: float = 0.02  # the refiner's coarse surface samples, this far apart [m]
     # what a point on another link than its prior's costs the refinement [-] (the refiner's
     # own default is 4; docs/scenarios.md)
-    refine_other_link_cost: float = 1.0
+    refine_other_link_cost: float = 0.5
     # what leaving the link of the same contact a tick ago costs the refinement [-]
     refine_switch_cost: float = 0.0
     # how far the same contact's refined point may move per refinement [m] (0: no such prior)
