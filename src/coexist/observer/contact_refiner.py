@@ -440,16 +440,14 @@ class ContactRefiner:
         prior_link: str | None,
         surfaces: dict[str, _Surface],
         around: tuple[str, np.ndarray, float] | None,
-        stay_on: str | None = None,
-        track: tuple[np.ndarray, float] = (np.zeros(3), 0.0),
-        spread: float | None = None,
+        stay_on: str | None,
+        track: tuple[np.ndarray, float],
+        inv_sd2: float,
     ) -> dict[str, _Found]:
         """Per link, (cost, link, point, normal) of its cheapest admissible sample (links
         without one left out): within ``radius`` of the prior, or within ``around = (link,
         centre, reach)``; ``track``: (previous point, 1 / track_std_m^2), the second 0 when
-        there is none; ``spread``: the prior's 1 / sigma_d^2 [1/m^2] (None: of
-        ``prior_std_m``)."""
-        inv_sd2 = 1.0 / self.prior_std_m**2 if spread is None else spread
+        there is none; ``inv_sd2``: the prior's 1 / sigma_d^2 [1/m^2]."""
         prev, inv_st2 = track
         best: dict[str, _Found] = {}
         if around is None:
