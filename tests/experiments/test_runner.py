@@ -195,9 +195,11 @@ def test_localizing_only_during_a_contact_changes_nothing_the_system_uses():
         np.testing.assert_array_equal(a[key], b[key], err_msg=key)
     for key in ("point_est", "link_est", "cand_point"):  # what a detected contact gets
         np.testing.assert_array_equal(a[key][det], b[key][det], err_msg=key)
-    # "always" also estimates before the touch (the robot-obstacle distance), "contact" not
+    # "always" also estimates before the touch (the robot-obstacle distance), "contact" not:
+    # its last job, of the last detected period, is collected one period after it
     assert np.isfinite(b["min_distance"][~det]).any()
-    assert np.isnan(a["min_distance"][~det]).all()
+    after = np.r_[False, det[:-1]] & ~det
+    assert after.any() and np.isnan(a["min_distance"][~det & ~after]).all()
 
 
 def test_refinement_starts_from_every_near_candidate():

@@ -58,7 +58,7 @@ def test_no_kernel_is_compiled_inside_the_timed_loop() -> None:
     # the stages' kernels: render, noise, filter, distances, regions, surface point, refiner
     for name in (
         "coexist.sim._render_kernels.linearize_depth",
-        "coexist.sim.sensors._noise_kernel.<locals>.kernel",
+        "coexist.sim._noise_kernels.apply_noise",
         "coexist.depth._numba_kernels._rasterize",
         "coexist.depth._numba_kernels._label",
         "coexist.depth._numba_kernels.region_minima",

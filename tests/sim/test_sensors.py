@@ -131,10 +131,11 @@ def test_frames_at_30_hz_with_timestamps(world: World) -> None:
 
 
 def test_noise_kernel_matches_numpy_reference(world: World) -> None:
-    from coexist.sim.sensors import _noise_kernel, apply_noise_numpy
+    from coexist._optional import optional_module
+    from coexist.sim.sensors import apply_noise_numpy, noise_draws, quantile_table
 
-    kernel = _noise_kernel()
-    if kernel is None:
+    kernels = optional_module("coexist.sim._noise_kernels")
+    if kernels is None:
         pytest.skip("numba not installed")
     with SimulatedKinect(world, noise=KinectNoise.off()) as k:
         exact = k.exact_depth()
@@ -150,56 +151,47 @@ def test_noise_kernel_matches_numpy_reference(world: World) -> None:
     for noise in (KinectNoise(), KinectNoise(flying=0.0, quantization=0.0), KinectNoise.off()):
         for d in (exact, synth):
             d32 = np.ascontiguousarray(d, np.float32)
-            draws = noise.draws(d32, near, far, rng)
+            key = noise.frame_key(rng)
             params = noise._params(near, far)
-            want = apply_noise_numpy(d32, *draws, noise.enabled, *params)
+            want = apply_noise_numpy(d32, *noise_draws(d32.shape, key), noise.enabled, *params)
             got = np.empty(d32.shape, np.float32)
-            kernel(d32, *draws, noise.enabled, *params, got)
+            kernels.apply_noise(d32, np.uint64(key), quantile_table(), noise.enabled, *params, got)
             np.testing.assert_array_equal(got, want)
             assert got.dtype == np.float32
-    # apply() draws exactly these arrays from the generator; the result is the original
-    # all-NumPy implementation's, bit for bit
+    # apply() takes one key from the generator; float64 input gives the same
     noise = KinectNoise()
     a = noise.apply(exact, near, far, np.random.default_rng(11))
-    g = np.random.default_rng(11)
-    draws = noise.draws(exact, near, far, g)
-    want = apply_noise_numpy(exact, *draws, True, *noise._params(near, far))
+    key = noise.frame_key(np.random.default_rng(11))
+    want = apply_noise_numpy(exact, *noise_draws(exact.shape, key), True, *noise._params(near, far))
     np.testing.assert_array_equal(a, want)
-    np.testing.assert_array_equal(a, _original_noise(noise, exact, near, far, 11))
     np.testing.assert_array_equal(
         noise.apply(exact.astype(np.float64), near, far, np.random.default_rng(11)), a
     )
     # edge pixels: some fly (values strictly between the two sides), some are lost
-    edge_band = synth.copy()
-    outs = np.stack([noise.apply(edge_band, near, far, g) for _ in range(20)])
+    g = np.random.default_rng(3)
+    outs = np.stack([noise.apply(synth, near, far, g) for _ in range(20)])
     col = outs[:, 25, 19:21].ravel()  # the left edge of the near box (1.2 m vs 2.0 m)
     assert np.any((col > 1.25) & (col < 1.95)) and np.any(col == 0)
 
 
-def _original_noise(noise: KinectNoise, depth: np.ndarray, near: float, far: float, seed: int):  # type: ignore[no-untyped-def]
-    """The noise model written plainly (all NumPy, float64; one draw of each kind per pixel
-    in range, in raster order), to pin the fast one to it."""
-    rng = np.random.default_rng(seed)
-    d = np.asarray(depth, dtype=np.float64)
-    out = d.copy()
-    valid = (d >= near) & (d <= far)
-    m = int(valid.sum())
-    u, mix, n, r = (np.zeros(d.shape) for _ in range(4))
-    u[valid] = rng.random(m)
-    mix[valid] = rng.random(m)
-    n[valid] = rng.standard_normal(m)
-    r[valid] = rng.random(m)
-    pad = np.pad(d, 1, mode="edge")
-    nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
-    jump = np.abs(nbrs - d)
-    k = np.argmax(jump, axis=0)
-    edge = np.take_along_axis(jump, k[None], 0)[0] > noise.edge_threshold
-    other = np.take_along_axis(nbrs, k[None], 0)[0]
-    fly = edge & (u < noise.flying)
-    out = np.where(fly, d + mix * (other - d), out)
-    out = out + n * (noise.sigma0 + noise.sigma2 * out * out)
-    lost = (r < noise.missing) | (edge & ~fly & (u < noise.flying + noise.edge_missing))
-    out[lost] = 0.0
-    out = np.rint(out / noise.quantization) * noise.quantization
-    out[~valid | ~((out >= near) & (out <= far))] = 0.0
-    return out.astype(np.float32)
+def test_noise_draws_are_uniform_and_normal() -> None:
+    """The counter-based draws: uniform in [0, 1), the normals' quantiles right to 2e-5, the
+    four kinds of draw and neighbouring pixels uncorrelated, frames with other keys
+    independent."""
+    from scipy import stats
+
+    from coexist.sim.sensors import noise_draws, normal_quantile, table_normal
+
+    p = np.concatenate([np.linspace(1e-9, 1 - 1e-9, 20001), [1e-15, 0.02425, 0.5, 0.97575]])
+    np.testing.assert_allclose(normal_quantile(p), stats.norm.ppf(p), rtol=2e-9, atol=1e-12)
+    np.testing.assert_allclose(table_normal(p), stats.norm.ppf(p), rtol=0, atol=2e-5)
+    u, mix, n, r = noise_draws((300, 400), 12345)
+    for x in (u, mix, r):
+        assert x.min() >= 0.0 and x.max() < 1.0
+        assert stats.kstest(x.ravel(), "uniform").pvalue > 1e-3
+    assert stats.kstest(n.ravel(), "norm").pvalue > 1e-3
+    flat = np.stack([u.ravel(), mix.ravel(), n.ravel(), r.ravel(), np.roll(u, 1, axis=1).ravel()])
+    corr = np.corrcoef(flat)
+    assert np.abs(corr[~np.eye(5, dtype=bool)]).max() < 0.01  # 1/sqrt(120000) = 0.003
+    other = noise_draws((300, 400), 12346)[2]
+    assert abs(np.corrcoef(n.ravel(), other.ravel())[0, 1]) < 0.01

@@ -5,7 +5,10 @@ at the camera rate (Kinect V2: 30 Hz), each filtered at the joint configuration 
 timestamp (joint history); contact point estimation at ``localization.rate_hz`` (>= 170 Hz),
 re-rendering the virtual robot at the current ``q`` against the last filtered frame, while the
 residual detects a contact (``localization.when = "contact"``, the default) or at every tick
-(``"always"``: also the robot-obstacle distance before a touch).
+(``"always"``: also the robot-obstacle distance before a touch). Depth frames are made on a
+vision thread per camera (:class:`~coexist.experiments.vision.VisionPipeline`, one frame period
+of latency) and the contact points on a thread of their own, one control period behind the loop
+(:class:`~coexist.experiments.contact_worker.ContactWorker`).
 
 Contact point (each control period while the residual detects a contact): the localizer's
 candidates, carried by their links to the current ``q``; the one whose ``J_c^T`` explains the
@@ -40,6 +43,7 @@ from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError, InputError
+from coexist.experiments.contact_worker import ContactWorker
 from coexist.experiments.vision import VisionPipeline
 from coexist.observer import (
     CollisionDetector,
@@ -419,6 +423,7 @@ def run_scenario(
             p.build(spec)
 
     world = World(world_desc, WorldConfig(), cameras=cams, build_extra=build, q0=q0)
+    worker: ContactWorker | None = None
     try:
         for p in pushers:
             p.attach(world)
@@ -450,8 +455,10 @@ def run_scenario(
             backend,
             warm_up_q=q0,
         )
+        # the contact worker's own localizer, with kinematics of its own (it runs beside the
+        # main loop's, see ContactWorker)
         localizer = ContactLocalizer(
-            model,
+            RobotModel(desc, base_pose=world.robot.base_pose),
             candidate_links=sc.robot.contact_links,
             padding=lc.padding,
             cell=lc.cell,
@@ -481,6 +488,8 @@ def run_scenario(
         warm_up_s = sum(vision.warm_up_seconds) + localizer.warm_up(q0, cams)
         if refiner is not None:
             warm_up_s += refiner.warm_up(q0)
+        worker = ContactWorker(localizer, threaded=lc.threaded)
+        job_detected = False  # whether the pending job was submitted during a contact
         bar = Progress(duration, sc.name, progress)
         t_wall = time.perf_counter()
         state_prev = None
@@ -491,24 +500,32 @@ def run_scenario(
             s = nz(world.joint_state())
             history.append(s.t, s.q)
             for filtered in vision.poll(s.t, world.data, s.q):
-                localizer.set_filtered(filtered)
+                worker.hand_over(filtered)
             r = obs.step(s.q, s.dq, s.tau, dt)
             d = det.step(r, dt)
             if not d.detected:
                 stay_link = None  # that contact is over
                 if switch_test is not None:
                     switch_test.reset()
-            loc = None
+            # the contact points estimated in the previous control period, at its q
+            job = worker.collect()
+            loc = None if job is None else job.localization
+            if loc is not None:
+                contact_ms.append(loc.timings.total * 1e3)
             if not (d.detected or lc.when == "always"):
                 last_points, last_local = (), []  # nothing stale once the contact is over
-            elif s.t + 1e-9 >= next_loc and localizer.filtered_frames:
-                next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
-                loc = localizer.update(s.q)
-                contact_ms.append(loc.timings.total * 1e3)
-                if loc.points:
-                    last_points, last_point_t = loc.points, s.t
+            else:
+                if job is not None and job_detected and job.localization.points:
+                    got = job.localization
+                    last_points, last_point_t = got.points, job.t
                     # material points of their links: they follow the arm until the next ones
-                    last_local = [_to_link(model, s.q, p.link, p.position) for p in loc.points]
+                    last_local = [_to_link(model, got.q, p.link, p.position) for p in got.points]
+                if s.t + 1e-9 >= next_loc and worker.has_frames:
+                    next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
+                    worker.submit(s.t, s.q)
+                    # only a job of a detected contact gives the controller points ("always"
+                    # estimates before a touch too, for the log: the same points either way)
+                    job_detected = d.detected
             # the last candidates, with their time stamp: the controller decides when they are
             # too old (ControllerConfig.point_timeout, 100 ms)
             force = np.zeros(3)
@@ -673,6 +690,7 @@ def run_scenario(
         wall = time.perf_counter() - t_wall
         bar.close()
         vision.close()
+        worker.close()
         snaps.render()
         return RunResult(
             sc,
@@ -687,6 +705,8 @@ def run_scenario(
             warm_up_s,
         )
     finally:
+        if worker is not None:
+            worker.close()
         world.close()
 
 

@@ -189,6 +189,10 @@ class LocalizationConfig:
     padding: float = 0.03  # enlargement of the virtual robot [m]
     cell: float = 0.02  # vertex-clustering cell of the rendered padded meshes [m] (0: full)
     backend: str = "auto"
+    # the contact point estimation on a thread of its own beside the control loop, one
+    # control period behind it (coexist.experiments.contact_worker); false: in the control
+    # loop's thread, with the same latency and the same results, only slower
+    threaded: bool = True
     background: bool = True  # model the empty scene so table/walls are not obstacles
     # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
     residual_refine: bool = True

@@ -11,6 +11,10 @@ noise model (:class:`KinectNoise`):
 - flying pixels at depth edges: values between the two sides of the edge;
 - quantisation to 1 mm (the sensor's uint16 millimetres);
 - values outside ``[near, far]`` read 0 ("no data"), as the sensor reports them.
+
+The random numbers are a counter-based stream (SplitMix64) keyed once per frame from the
+sensor's generator: a pixel's draws depend on the key and its index only, so the compiled
+kernel draws only those it uses, rows in parallel (:func:`noise_draws` is its NumPy reference).
 """
 
 from __future__ import annotations
@@ -20,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from coexist._optional import optional_module
 from coexist.depth.camera import Camera
 from coexist.depth.filter import BackgroundModel
 from coexist.depth.frame import DepthFrame
@@ -57,22 +62,10 @@ class KinectNoise:
         """No noise: the rendered depth, with only the range limits applied."""
         return cls(enabled=False)
 
-    def draws(
-        self, depth: np.ndarray, near: float, far: float, rng: np.random.Generator
-    ) -> tuple[np.ndarray, ...]:
-        """The random arrays one :meth:`apply` of the exact image ``depth`` [m] uses, drawn from
-        ``rng`` in this order: ``u`` (edge events), ``mix`` (flying values) uniform in [0, 1),
-        ``n`` standard normal, ``r`` (random missing) uniform; each (M,) float64 with one value
-        per pixel inside ``[near, far]`` [m], in raster order (a pixel out of range reads 0
-        whatever its noise, so it draws none: at 2.2 m from a Kinect most of the image is
-        beyond its range)."""
-        d = np.asarray(depth)
-        m = int(np.count_nonzero((d >= near) & (d <= far)))
-        u = rng.random(m)
-        mix = rng.random(m)
-        n = rng.standard_normal(m)
-        r = rng.random(m)
-        return u, mix, n, r
+    def frame_key(self, rng: np.random.Generator) -> int:
+        """The key of one frame's random stream (one 64-bit draw from ``rng``): every pixel's
+        draws are a function of it and of the pixel's index (see :func:`noise_draws`)."""
+        return int(rng.integers(0, 2**64, dtype=np.uint64))
 
     def _params(self, near: float, far: float) -> tuple[float, ...]:
         return (
@@ -92,28 +85,136 @@ class KinectNoise:
     ) -> np.ndarray:
         """(H, W) float32 noisy copy of an exact depth image [m] (0 = no data).
 
-        Per pixel, with ``u``, ``mix``, ``n``, ``r`` of :meth:`draws`: an edge pixel (largest
-        jump to a 4-neighbour over ``edge_threshold``) flies when ``u < flying`` (value mixed
-        towards that neighbour by ``mix``), is lost when ``flying <= u < flying + edge_missing``;
-        any pixel is lost when ``r < missing``; Gaussian noise ``n (sigma0 + sigma2 z^2)``;
-        quantisation; range. A numba kernel when numba is installed, else
-        :func:`apply_noise_numpy` (the same float64 arithmetic, the same result).
+        Per pixel, with its ``u``, ``mix``, ``n``, ``r`` of :func:`noise_draws` for the frame's
+        key (:meth:`frame_key`, one draw from ``rng``; none when the noise is off): an edge
+        pixel (largest jump to a 4-neighbour over ``edge_threshold``) flies when
+        ``u < flying`` (value mixed towards that neighbour by ``mix``), is lost when
+        ``flying <= u < flying + edge_missing``; any pixel is lost when ``r < missing``;
+        Gaussian noise ``n (sigma0 + sigma2 z^2)``; quantisation; range. A numba kernel that
+        draws the numbers itself when numba is installed, else :func:`apply_noise_numpy` on
+        :func:`noise_draws` (the same float64 arithmetic, the same result).
         """
         d = np.ascontiguousarray(depth)
         if d.dtype != np.float32:
             d = np.ascontiguousarray(d, dtype=np.float64)
         if d.ndim != 2:
             raise InputError(f"depth must be an (H, W) image, got shape {d.shape}")
-        if self.enabled:
-            u, mix, n, r = self.draws(d, near, far, rng)
-        else:
-            u = mix = n = r = np.zeros(0)
-        kernel = _noise_kernel()
-        if kernel is None:
+        key = self.frame_key(rng) if self.enabled else 0
+        kernels = optional_module("coexist.sim._noise_kernels")
+        if kernels is None:
+            if self.enabled:
+                u, mix, n, r = noise_draws(d.shape, key)
+            else:
+                u = mix = n = r = np.zeros(d.shape)
             return apply_noise_numpy(d, u, mix, n, r, self.enabled, *self._params(near, far))
         out = np.empty(d.shape, np.float32)
-        kernel(d, u, mix, n, r, self.enabled, *self._params(near, far), out)
+        kernels.apply_noise(
+            d, np.uint64(key), quantile_table(), self.enabled, *self._params(near, far), out
+        )
         return out
+
+
+#: the SplitMix64 constants of :func:`noise_draws` (increment, and the two multipliers)
+_SPLITMIX = (0x9E3779B97F4A7C15, 0xBF58476D1CE4E5B9, 0x94D049BB133111EB)
+#: draws per pixel, in the stream's order: edge event, flying mix, missing, normal
+_DRAWS_PER_PIXEL = 4
+
+
+def _splitmix_bits(key: int, counter: np.ndarray) -> np.ndarray:
+    """The top 53 bits of values ``counter`` (uint64 array) of the SplitMix64 stream seeded
+    ``key``: ``mix64(key + (counter + 1) * gamma)`` (mod 2^64), as float64 integers."""
+    gamma, m1, m2 = (np.uint64(c) for c in _SPLITMIX)
+    z = np.uint64(key) + (counter + np.uint64(1)) * gamma
+    z = (z ^ (z >> np.uint64(30))) * m1
+    z = (z ^ (z >> np.uint64(27))) * m2
+    z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64)
+
+
+#: Acklam's rational approximation of the standard normal quantile: numerator and
+#: denominator coefficients of the central part, then of the tails; below P_LOW (and above
+#: 1 - P_LOW) the tail formula (relative error < 1.2e-9 everywhere)
+_ACKLAM = (
+    (-39.69683028665376, 220.9460984245205, -275.9285104469687, 138.3577518672690,
+     -30.66479806614716, 2.506628277459239),
+    (-54.47609879822406, 161.5858368580409, -155.6989798598866, 66.80131188771972,
+     -13.28068155288572),
+    (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
+     -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00),
+    (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00,
+     3.754408661907416e00),
+)  # fmt: skip
+_P_LOW = 0.02425
+
+
+def _horner(coefs: tuple[float, ...], x: np.ndarray, last: float | None = None) -> np.ndarray:
+    out = np.full_like(x, coefs[0])
+    for c in coefs[1:]:
+        out = out * x + c
+    return out if last is None else out * x + last
+
+
+def normal_quantile(p: np.ndarray) -> np.ndarray:
+    """Standard normal quantile of each ``p`` in (0, 1) [-] (Acklam's approximation, the
+    arithmetic of the numba kernel's; the tails' logarithm is libm's, as the kernel's)."""
+    p = np.asarray(p, dtype=np.float64)
+    a, b, c, d = _ACKLAM
+    q = p - 0.5
+    r = q * q
+    out = _horner(a, r) * q / _horner(b, r, 1.0)
+    log = np.frompyfunc(math.log, 1, 1)
+    for tail, sign, pt in ((p < _P_LOW, 1.0, p), (p > 1.0 - _P_LOW, -1.0, 1.0 - p)):
+        if tail.any():
+            qt = np.sqrt(-2.0 * np.asarray(log(pt[tail]), dtype=np.float64))
+            out[tail] = sign * (_horner(c, qt) / _horner(d, qt, 1.0))
+    return out
+
+
+#: entries of the normal quantile table between _P_LOW and 1 - _P_LOW: linear interpolation
+#: in it is within 2e-5 of the quantile (the sensor noise's sigma times that: nanometres)
+QUANTILE_TABLE_SIZE = 2048
+_TABLE: list[np.ndarray] = []
+
+
+def quantile_table() -> np.ndarray:
+    """(QUANTILE_TABLE_SIZE,) float64: :func:`normal_quantile` at evenly spaced probabilities
+    from ``P_LOW`` to ``1 - P_LOW`` (computed once)."""
+    if not _TABLE:
+        p = np.linspace(_P_LOW, 1.0 - _P_LOW, QUANTILE_TABLE_SIZE)
+        _TABLE.append(np.ascontiguousarray(normal_quantile(p)))
+    return _TABLE[0]
+
+
+def table_normal(p: np.ndarray) -> np.ndarray:
+    """Standard normal draws from uniform ``p`` in (0, 1): linear interpolation in
+    :func:`quantile_table` between ``P_LOW`` and ``1 - P_LOW``, :func:`normal_quantile` in
+    the tails (the numba kernel's arithmetic)."""
+    p = np.asarray(p, dtype=np.float64)
+    table = quantile_table()
+    out = normal_quantile(p)
+    mid = (p >= _P_LOW) & (p <= 1.0 - _P_LOW)
+    s = (p[mid] - _P_LOW) * ((len(table) - 1) / (1.0 - 2.0 * _P_LOW))
+    i = np.minimum(s.astype(np.int64), len(table) - 2)
+    f = s - i
+    out[mid] = table[i] + f * (table[i + 1] - table[i])
+    return out
+
+
+def noise_draws(
+    shape: tuple[int, ...], key: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The random numbers of one noisy frame of ``shape`` (H, W) for the stream ``key``:
+    ``u`` (edge events) and ``mix`` (flying values) uniform in [0, 1), ``n`` standard normal
+    (:func:`table_normal` of a uniform in (0, 1)), ``r`` (missing) uniform in [0, 1); each
+    (H, W) float64. Pixel ``p`` (raster index) takes values ``4 p .. 4 p + 3`` of the
+    SplitMix64 stream ``key``, so its draws depend on nothing else: the NumPy reference of
+    the numba kernel, which computes only those it uses."""
+    h, w = shape
+    c = np.arange(h * w, dtype=np.uint64).reshape(h, w) * np.uint64(_DRAWS_PER_PIXEL)
+    u, mix, r, g = (_splitmix_bits(key, c + np.uint64(j)) for j in range(4))
+    scale = 2.0**-53
+    n = table_normal((g + 0.5) * scale)
+    return u * scale, mix * scale, n, r * scale
 
 
 def apply_noise_numpy(
@@ -134,16 +235,15 @@ def apply_noise_numpy(
     quantization: float,
 ) -> np.ndarray:
     """NumPy reference of the Kinect noise (see :meth:`KinectNoise.apply`) for given random
-    arrays (one value per in-range pixel, see :meth:`KinectNoise.draws`); float64 arithmetic,
-    float32 result."""
+    arrays (each (H, W), see :func:`noise_draws`); float64 arithmetic, float32 result."""
     d = np.asarray(depth, dtype=np.float64)
     out = d.copy()
     if enabled:
-        valid = (d >= near) & (d <= far)
-        if valid.sum() != len(u):
-            raise InputError(f"{valid.sum()} pixels in range but {len(u)} random values")
-        # the draws spread over the image (out-of-range pixels get zeros, and read 0 anyway)
-        u, mix, n, r = (_spread(a, valid) for a in (u, mix, n, r))
+        for a in (u, mix, n, r):
+            if np.shape(a) != d.shape:
+                raise InputError(
+                    f"random arrays must be {d.shape} like the image, got {np.shape(a)}"
+                )
         # largest jump to a 4-neighbour (first of up, down, left, right), that neighbour's depth
         pad = np.pad(d, 1, mode="edge")
         nbrs = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
@@ -160,77 +260,6 @@ def apply_noise_numpy(
             out = np.rint(out / quantization) * quantization
     out[~((d >= near) & (d <= far)) | ~((out >= near) & (out <= far))] = 0.0
     return out.astype(np.float32)
-
-
-def _spread(values: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    out = np.zeros(mask.shape)
-    out[mask] = values
-    return out
-
-
-_KERNEL: list[object] = []
-
-
-def _noise_kernel():  # type: ignore[no-untyped-def]
-    """The numba kernel of :func:`apply_noise_numpy` (compiled once), None without numba."""
-    if _KERNEL:
-        return _KERNEL[0]
-    try:
-        import numba as nb
-    except ImportError:
-        _KERNEL.append(None)
-        return None
-
-    @nb.njit(cache=True, nogil=True, error_model="numpy")
-    def kernel(d, u, mix, n, r, enabled, near, far, s0, s2, miss, thr, emiss, flying, qz, out):  # type: ignore[no-untyped-def]
-        h, w = d.shape
-        lim = flying + emiss
-        i = -1  # index of the pixel's draws: the in-range pixels in raster order
-        for y in range(h):
-            ya, yb = max(y - 1, 0), min(y + 1, h - 1)
-            for x in range(w):
-                z = float(d[y, x])
-                if not (z >= near and z <= far):
-                    out[y, x] = 0.0
-                    continue
-                i += 1
-                o = z
-                if enabled:
-                    # the largest jump to a neighbour, first of up, down, left, right (NaN
-                    # counts as the largest, as np.argmax has it: then no edge, NaN > thr
-                    # being false)
-                    n0, n1 = float(d[ya, x]), float(d[yb, x])
-                    n2, n3 = float(d[y, max(x - 1, 0)]), float(d[y, min(x + 1, w - 1)])
-                    a0, a1, a2, a3 = abs(n0 - z), abs(n1 - z), abs(n2 - z), abs(n3 - z)
-                    best = max(max(a0, a1), max(a2, a3))
-                    edge = best > thr and not (
-                        math.isnan(a0) or math.isnan(a1) or math.isnan(a2) or math.isnan(a3)
-                    )
-                    other = z
-                    if edge:  # the first neighbour with the largest jump
-                        if a0 == best:
-                            other = n0
-                        elif a1 == best:
-                            other = n1
-                        elif a2 == best:
-                            other = n2
-                        else:
-                            other = n3
-                    uu = u[i]
-                    fly = edge and uu < flying
-                    if fly:
-                        o = z + mix[i] * (other - z)
-                    o = o + n[i] * (s0 + s2 * o * o)
-                    if r[i] < miss or (edge and not fly and uu < lim):
-                        o = 0.0
-                    if qz > 0:
-                        o = np.rint(o / qz) * qz
-                if not (o >= near and o <= far):
-                    o = 0.0
-                out[y, x] = o
-
-    _KERNEL.append(kernel)
-    return kernel
 
 
 class SimulatedKinect:
