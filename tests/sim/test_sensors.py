@@ -24,7 +24,7 @@ def test_mujoco_depth_matches_our_rasteriser(world: World) -> None:
     q = world.joint_state().q
     with SimulatedKinect(world, noise=KinectNoise.off()) as k:
         opt = mujoco.MjvOption()
-        opt.geomgroup[0] = 0  # robot only (group 1)
+        opt.geomgroup[0] = opt.geomgroup[2] = 0  # robot only (group 1)
         d = k._renderer.depth(world.data, k.camera.name, opt)
     v = VirtualRenderer(world.robot, padding=0.0, cell=0.0).render(q, world.cameras[0])
     mj, ours = d < 4.0, np.isfinite(v.depth)
@@ -32,6 +32,52 @@ def test_mujoco_depth_matches_our_rasteriser(world: World) -> None:
     assert (mj ^ ours).sum() <= 0.002 * ours.sum()  # same pixels (principal point, focal)
     both = mj & ours
     assert np.percentile(np.abs(d[both] - v.depth[both]), 99) < 1e-3
+
+
+def test_static_scene_rendered_once_gives_the_whole_render(world: World) -> None:
+    """Renderer.depth with the floor and table rendered once per camera and option: the
+    nearer of that and each frame's other geoms is the whole render, bit for bit, as the
+    robot moves, with the robot hidden, and a pusher in view; a camera that is not fixed in
+    the world is rendered whole."""
+    import mujoco
+
+    from coexist.sim.pushers import PusherSpec, Waypoint, build_pushers
+    from coexist.sim.render import STATIC_GROUP, Renderer
+
+    cam = world.cameras[0]
+    k = cam.intrinsics
+    pushers, build = build_pushers(
+        [PusherSpec("hand", "capsule", (0.05, 0.1), (Waypoint(0.0, (0.3, -0.35, 0.5)),))]
+    )
+    with World(world.robot.description, build_extra=build, q0=world.joint_state().q) as w:
+        for p in pushers:
+            p.attach(w)
+        m = w.model
+        static = np.flatnonzero(m.geom_group == STATIC_GROUP)
+        assert {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in static} == {
+            "floor",
+            "table",
+        }
+        hide_robot = mujoco.MjvOption()
+        hide_robot.geomgroup[1] = 0
+        with (
+            Renderer(m, k.width, k.height, samples=0) as fast,
+            Renderer(m, k.width, k.height, samples=0, cache_static=False) as whole,
+        ):
+            assert fast._cache_static and not whole._cache_static
+            rng = np.random.default_rng(0)
+            for i in range(4):
+                w.reset(world.joint_state().q + rng.uniform(-0.3, 0.3, 7))
+                for opt in (None, hide_robot):
+                    got = fast.depth(w.data, cam.name, opt)
+                    want = whole.depth(w.data, cam.name, opt)
+                    np.testing.assert_array_equal(got, want, err_msg=f"state {i}, {opt}")
+                    assert np.any(want < 3.0) and np.any(want > 3.5)  # near things and floor
+            assert len(fast._static) == 2  # one static render per option
+            # a camera on a moving body: no cache
+            m.cam_bodyid[m.camera(cam.name).id] = m.body("robot/joint7").id
+            assert fast._static_key(cam.name, None) is None
+            m.cam_bodyid[m.camera(cam.name).id] = 0
 
 
 def test_depth_read_back_is_mujocos(world: World, monkeypatch: pytest.MonkeyPatch) -> None:

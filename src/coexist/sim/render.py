@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import threading
 from typing import Any
@@ -23,6 +24,10 @@ def ensure_gl_backend() -> str:
 
 _CONTEXT_LOCK = threading.Lock()
 
+#: MuJoCo geom group of the static scene (the World's floor and table): a depth camera fixed in
+#: the world renders it once and each frame only the rest (:meth:`Renderer.depth`)
+STATIC_GROUP = 2
+
 
 class Renderer:
     """RGB and depth images of a MuJoCo model from a named camera. Close it (or use ``with``).
@@ -34,9 +39,22 @@ class Renderer:
             ``vis.quality.offsamples``, MuJoCo's default 4). A depth camera needs none: 0 gives
             the same depth image (tested) about 3x faster on a software GL (Mesa's llvmpipe),
             where the multisampled buffer's fill dominates the render.
+        cache_static: in :meth:`depth`, render the static scene (the geoms of
+            :data:`STATIC_GROUP`, when all of them are on the world body) once per fixed camera
+            and scene option, each frame only the other geoms, and keep the nearer of the two
+            depths: the image a whole render gives (tested bit for bit), about 2 ms faster per
+            512x424 frame on a software GL. The model's static geoms must not change after
+            the first frame (False: render everything each time).
     """
 
-    def __init__(self, model: object, width: int, height: int, samples: int | None = None) -> None:
+    def __init__(
+        self,
+        model: object,
+        width: int,
+        height: int,
+        samples: int | None = None,
+        cache_static: bool = True,
+    ) -> None:
         backend = ensure_gl_backend()
         import mujoco
 
@@ -72,6 +90,12 @@ class Renderer:
         r = self._r
         self._fast_depth = all(hasattr(r, a) for a in ("_rect", "_mjr_context", "_gl_context"))
         self._zbuf = np.empty((height, width), np.float32)
+        # the static scene's depth per (camera, scene option), for cameras fixed in the world
+        self._static: dict[tuple, np.ndarray] = {}
+        static = np.asarray(m.geom_group) == STATIC_GROUP
+        self._cache_static = (
+            bool(cache_static) and bool(static.any()) and bool((m.geom_bodyid[static] == 0).all())
+        )
 
     def rgb(self, data: object, camera: str) -> np.ndarray:
         """(H, W, 3) uint8 colour image."""
@@ -84,6 +108,49 @@ class Renderer:
 
         ``scene_option``: a ``mujoco.MjvOption`` (e.g. to hide geom groups), None: default.
         """
+        import mujoco
+
+        key = self._static_key(camera, scene_option)
+        if key is None:
+            return self._depth(data, camera, scene_option)
+        static = self._static.get(key)
+        if static is None:  # the static geoms only, once
+            # nothing but those geoms: no sites, tendons, skins or other decor (on moving
+            # bodies they would be cached where they were)
+            only: Any = mujoco.MjvOption()
+            only.geomgroup[:] = 0
+            only.geomgroup[STATIC_GROUP] = 1
+            only.sitegroup[:] = 0
+            only.flags[:] = 0
+            only.flags[mujoco.mjtVisFlag.mjVIS_STATIC] = 1
+            only.frame = mujoco.mjtFrame.mjFRAME_NONE
+            static = self._static[key] = self._depth(data, camera, only)
+        rest: Any = mujoco.MjvOption() if scene_option is None else copy.copy(scene_option)
+        rest.geomgroup[STATIC_GROUP] = 0
+        out = self._depth(data, camera, rest)
+        # the z-buffer keeps the nearest fragment: the nearer of the two renders' depths
+        np.minimum(out, static, out=out)
+        return out
+
+    def _static_key(self, camera: str, scene_option: object | None) -> tuple | None:
+        """The static cache's key for ``camera`` and ``scene_option``, None: no caching (a
+        camera that moves, static geoms hidden or not all on the world body)."""
+        import mujoco
+
+        if not self._cache_static:
+            return None
+        m: Any = self._model
+        cam = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, camera)
+        if cam < 0 or m.cam_bodyid[cam] != 0 or m.cam_mode[cam] != 0:
+            return None  # unknown (the render says so) or not fixed in the world
+        opt: Any = mujoco.MjvOption() if scene_option is None else scene_option
+        groups = tuple(int(g) for g in opt.geomgroup)
+        if not groups[STATIC_GROUP]:
+            return None
+        # everything else an option sets that a depth render may show
+        return (camera, groups, tuple(opt.flags), tuple(opt.sitegroup), int(opt.frame))
+
+    def _depth(self, data: object, camera: str, scene_option: object | None) -> np.ndarray:
         r = self._r
         r.enable_depth_rendering()
         r.update_scene(data, camera=camera, scene_option=scene_option)

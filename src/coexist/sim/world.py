@@ -23,6 +23,11 @@ from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.errors import SimulationError
 from coexist.robot.description import RobotDescription
 from coexist.robot.model import RobotModel
+from coexist.sim.render import STATIC_GROUP
+
+#: MuJoCo site group of the link-frame markers (hidden in renders: a depth camera must not see
+#: them)
+MARKER_GROUP = 4
 
 
 def index_or_slice(idx: np.ndarray) -> slice | np.ndarray:
@@ -204,6 +209,7 @@ class World:
             size=[4, 4, 0.1],
             pos=[0, 0, -0.75],
             rgba=[0.6, 0.6, 0.6, 1],
+            group=STATIC_GROUP,  # a fixed depth camera renders the static scene once
         )
         world.add_geom(
             name="table",
@@ -211,6 +217,7 @@ class World:
             size=[tx / 2, ty / 2, tz / 2],
             pos=[cfg.table_center[0], cfg.table_center[1], -tz / 2],
             rgba=[0.55, 0.4, 0.3, 1],
+            group=STATIC_GROUP,
         )
         self._add_robot(spec)
         for cam in self.cameras:
@@ -273,6 +280,7 @@ class World:
                     pos=frame.placement.translation,
                     quat=_mat_to_quat(frame.placement.rotation),
                     size=[0.005, 0, 0],
+                    group=MARKER_GROUP,  # not seen by the cameras
                 )
         for k, lg in enumerate(self.robot.description.geometry):
             frame = frames_of_joint.get(lg.link)
