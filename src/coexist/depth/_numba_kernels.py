@@ -169,6 +169,38 @@ def _setup(proj, faces, height, width, znear, cull, box):  # type: ignore[no-unt
 
 
 @_jit()
+def _reaching(proj, vtf, ntf, znear, clip):  # type: ignore[no-untyped-def]
+    # per transform (mesh piece): whether the bounding box of its vertices in front of znear
+    # reaches clip (y0, y1, x0, x1). A face drawn has all three vertices there, so its box
+    # lies in its piece's: a piece that misses clip has no face to draw inside it.
+    lo = np.full((ntf, 2), np.inf)
+    hi = np.full((ntf, 2), -np.inf)
+    for i in range(proj.shape[0]):
+        if proj[i, 2] >= znear:
+            k = vtf[i]
+            lo[k, 0] = min(lo[k, 0], proj[i, 0])
+            lo[k, 1] = min(lo[k, 1], proj[i, 1])
+            hi[k, 0] = max(hi[k, 0], proj[i, 0])
+            hi[k, 1] = max(hi[k, 1], proj[i, 1])
+    out = np.empty(ntf, np.bool_)
+    for k in range(ntf):
+        out[k] = not (
+            hi[k, 0] < clip[2] or lo[k, 0] > clip[3] or hi[k, 1] < clip[0] or lo[k, 1] > clip[1]
+        )
+    return out
+
+
+@_jit(parallel=True)
+def _setup_reaching(proj, faces, vtf, reach, height, width, znear, cull, box):  # type: ignore[no-untyped-def]
+    # _setup for the faces of the pieces that reach the clip; the others get an empty box
+    for f in nb.prange(faces.shape[0]):
+        if reach[vtf[faces[f, 0]]]:
+            _face_box(proj, faces, height, width, znear, cull, box, f)
+        else:
+            box[f, 0], box[f, 1] = 1, 0
+
+
+@_jit()
 def _compact(box):  # type: ignore[no-untyped-def]
     out = np.empty(box.shape[0], np.int64)
     n = 0
@@ -256,11 +288,18 @@ def _clip_faces(box, live, clip):  # type: ignore[no-untyped-def]
 
 
 @_jit(parallel=True)
-def _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent, clip):  # type: ignore[no-untyped-def]
+def _rasterize(
+    proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent, clip, vtf, ntf
+):  # type: ignore[no-untyped-def]
     # extent: (y0, y1, x0, x1) bounding every pixel drawn (y0 > y1: none); clip: only pixels
-    # in rows clip[0]..clip[1], columns clip[2]..clip[3] are drawn
+    # in rows clip[0]..clip[1], columns clip[2]..clip[3] are drawn; vtf (V,): each vertex's
+    # transform index (ntf of them), to skip whole pieces outside a clip smaller than the image
     box = np.empty((faces.shape[0], 4), np.int64)
-    _setup(proj, faces, height, width, znear, cull, box)
+    if clip[0] > 0 or clip[1] < height - 1 or clip[2] > 0 or clip[3] < width - 1:
+        reach = _reaching(proj, vtf, ntf, znear, clip)
+        _setup_reaching(proj, faces, vtf, reach, height, width, znear, cull, box)
+    else:
+        _setup(proj, faces, height, width, znear, cull, box)
     live = _clip_faces(box, _compact(box), clip)
     _extent(box, live, height, width, extent)
     for y in nb.prange(height):
@@ -311,7 +350,22 @@ def render(
         ids = np.empty((height, width), np.int16)
         clip = _near_clip(proj, near, fx, fy, height, width, znear)
         nbands = max(1, min(height, 4 * nb.get_num_threads()))
-        _rasterize(proj, faces, fid, height, width, znear, cull, nbands, depth, ids, extent, clip)
+        _rasterize(
+            proj,
+            faces,
+            fid,
+            height,
+            width,
+            znear,
+            cull,
+            nbands,
+            depth,
+            ids,
+            extent,
+            clip,
+            vtf,
+            tfs.shape[0],
+        )
     if found is not None:
         found.append((int(extent[0]), int(extent[1]), int(extent[2]), int(extent[3])))
     return depth, ids
