@@ -398,13 +398,38 @@ def _controller_config(sc: Scenario) -> ControllerConfig:
         raise ConfigError(f"controller: {exc}") from exc
 
 
+#: Python's GIL switch interval while a scenario runs [s] (the default, 5 ms, is a whole
+#: control period: a vision or contact thread that released the GIL for a compiled kernel or
+#: a GL call waited up to that long to get it back from the main loop, and the main loop from
+#: them). On the 2-core VM, ``paper``'s first 30 s: realtime factor 0.97 at 5 ms, 1.03 at
+#: 1 ms, 1.19 at 0.5 ms, 1.26 at 0.2 ms, 1.32 at 0.1 ms, 1.2-1.4 at 0.05 ms (the same run).
+GIL_SWITCH_INTERVAL_S = 1e-4
+
+
 def run_scenario(
     sc: Scenario,
     duration: float | None = None,
     progress: bool | None = None,
     snapshot_times: tuple[float, ...] | None = None,
 ) -> RunResult:
-    """Simulate ``sc`` (optionally shortened to ``duration`` [s]) and log every signal."""
+    """Simulate ``sc`` (optionally shortened to ``duration`` [s]) and log every signal.
+
+    Python's GIL switch interval is :data:`GIL_SWITCH_INTERVAL_S` while it runs (restored
+    after)."""
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    try:
+        return _run_scenario(sc, duration, progress, snapshot_times)
+    finally:
+        sys.setswitchinterval(old)
+
+
+def _run_scenario(
+    sc: Scenario,
+    duration: float | None,
+    progress: bool | None,
+    snapshot_times: tuple[float, ...] | None,
+) -> RunResult:
     duration = sc.duration if duration is None else float(duration)
     desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
     world_desc = (
