@@ -111,11 +111,22 @@ class PusherSpec:
         return np.array(w.position, float), w.max_force or self.max_force
 
 
-def _smooth_lerp(a: np.ndarray, b: np.ndarray, t: float, t0: float, t1: float) -> np.ndarray:
-    """From ``a`` at ``t0`` to ``b`` at ``t1`` [s], smooth at both ends (smoothstep)."""
+Vec3 = tuple[float, float, float]
+
+
+def _smooth_lerp(a: Vec3, b: Vec3, t: float, t0: float, t1: float) -> Vec3:
+    """From ``a`` at ``t0`` to ``b`` at ``t1`` [s], smooth at both ends (smoothstep). Plain
+    floats: the pushers' callback runs at 1 kHz, where NumPy's per-call overhead on 3-vectors
+    was most of its time."""
     s = 1.0 if t1 <= t0 else min(max((t - t0) / (t1 - t0), 0.0), 1.0)
     s = s * s * (3 - 2 * s)
-    return (1 - s) * a + s * b
+    r = 1 - s
+    return (r * a[0] + s * b[0], r * a[1] + s * b[1], r * a[2] + s * b[2])
+
+
+def _vec3(x: np.ndarray | Sequence[float]) -> Vec3:
+    a, b, c = (float(v) for v in x)
+    return (a, b, c)
 
 
 def _axis_quat(axis: Sequence[float] | np.ndarray) -> np.ndarray:
@@ -199,6 +210,7 @@ class Pusher:
         self._qadr = index_or_slice(np.array([m.jnt_qposadr[j] for j in jids]))
         start, _ = self.spec.target(0.0)
         self._origin = start
+        self._origin3 = _vec3(start)
         self._geom_id = m.geom(self.geom_name).id
         world.add_step_callback(self.apply)
 
@@ -212,25 +224,36 @@ class Pusher:
         return bool(d.ncon) and bool((d.contact.geom == self._geom_id).any())
 
     def target_at(self, world: World) -> tuple[np.ndarray, float]:
-        """Spring target (3,) [m] and force cap [N] now; subclasses script it differently."""
-        return self.spec.target(float(world.data.time))
+        """Spring target (3,) [m] and force cap [N] now."""
+        target, fmax = self._target(world)
+        return np.array(target), fmax
+
+    def _target(self, world: World) -> tuple[Vec3, float]:
+        """:meth:`target_at` as plain floats; subclasses script it differently."""
+        target, fmax = self.spec.target(float(world.data.time))
+        return _vec3(target), fmax
 
     def apply(self, world: World) -> None:
+        # plain floats throughout (1 kHz: NumPy's per-call overhead on 3-vectors dominated)
         d = world.data
-        target, fmax = self.target_at(world)
-        x = self._origin + d.qpos[self._qadr]
-        v = d.qvel[self._dofs]
-        f = self.spec.stiffness * (target - x)
-        norm = math.sqrt(f.dot(f))  # (np.linalg.norm's arithmetic, without its overhead)
+        (tx, ty, tz), fmax = self._target(world)
+        px, py, pz = d.qpos[self._qadr].tolist()
+        ox, oy, oz = self._origin3
+        k = self.spec.stiffness
+        fx, fy, fz = k * (tx - (ox + px)), k * (ty - (oy + py)), k * (tz - (oz + pz))
+        norm = math.sqrt(fx * fx + fy * fy + fz * fz)
+        damped = True
         if norm > fmax:
-            f *= fmax / norm
-            if not self._touching(world):
-                f -= self.spec.damping * v
-            # else: a constant push of fmax towards the target, as a person leaning on the
-            # arm, with no damping, so that the pusher follows a link that yields
-        else:
-            f -= self.spec.damping * v
-        d.qfrc_applied[self._dofs] = f
+            c = fmax / norm
+            fx, fy, fz = fx * c, fy * c, fz * c
+            # touching: a constant push of fmax towards the target, as a person leaning on
+            # the arm, with no damping, so that the pusher follows a link that yields
+            damped = not self._touching(world)
+        if damped:
+            vx, vy, vz = d.qvel[self._dofs].tolist()
+            b = self.spec.damping
+            fx, fy, fz = fx - b * vx, fy - b * vy, fz - b * vz
+        d.qfrc_applied[self._dofs] = (fx, fy, fz)
 
 
 def build_pushers(
@@ -269,10 +292,11 @@ class LinkPusher(Pusher):
     def __init__(self, spec: PusherSpec, park: np.ndarray, pushes: Sequence[PushConfig]) -> None:
         super().__init__(spec)
         self.park = np.asarray(park, dtype=float)
+        self._park3 = _vec3(self.park)
         self.pushes = list(pushes)
         # per push, once it starts (all along with ``follow``): the spring targets from the
-        # link point (stand-off, deep, at the point)
-        self._targets: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        # link point (stand-off, deep, at the point), and the point it backs off to
+        self._targets: dict[int, tuple[Vec3, Vec3, Vec3, Vec3]] = {}
         # per push, what does not change while it runs (the callback runs at 1 kHz):
         # (start, end, unit direction, the pusher's extent along it)
         self._fixed: list[tuple[float, float, np.ndarray, float]] = []
@@ -301,7 +325,7 @@ class LinkPusher(Pusher):
         T = world.link_pose(push.link)
         return T[:3, :3] @ np.asarray(push.point) + T[:3, 3]
 
-    def target_at(self, world: World) -> tuple[np.ndarray, float]:
+    def _target(self, world: World) -> tuple[Vec3, float]:
         t = float(world.data.time)
         for i, push in enumerate(self.pushes):
             start, end, d, lead = self._fixed[i]
@@ -311,34 +335,36 @@ class LinkPusher(Pusher):
                 p = self._link_point(world, push)
                 # targets are for the pusher's leading surface: its centre trails by its
                 # extent (kept: the callback runs at 1 kHz)
+                pre = p - d * (self.standoff + lead)
                 self._targets[i] = (
-                    p - d * (self.standoff + lead),
-                    p + d * (push.depth - lead),
-                    p - d * lead,
+                    _vec3(pre),
+                    _vec3(p + d * (push.depth - lead)),
+                    _vec3(p - d * lead),
+                    _vec3(pre - d * self.standoff),
                 )
-            pre, deep, p = self._targets[i]
+            pre3, deep, p3, back = self._targets[i]
             f0 = push.max_force if push.max_force is not None else self.spec.max_force
             f1 = push.max_force_end if push.max_force_end is not None else f0
             t_pre = max(push.start, push.contact - self.approach_s)
 
             if t < t_pre:
-                return _smooth_lerp(self.park, pre, t, push.start, t_pre), f0
+                return _smooth_lerp(self._park3, pre3, t, push.start, t_pre), f0
             if t < push.contact:
-                return _smooth_lerp(pre, p, t, t_pre, push.contact), f0
+                return _smooth_lerp(pre3, p3, t, t_pre, push.contact), f0
             if t < push.release:
                 span = push.release - push.contact
                 fcap = f0 + (f1 - f0) * ((t - push.contact) / span if span > 0 else 1.0)
                 t_deep = push.contact + self.shove_s
                 if push.hold_depth is None or t < t_deep:
-                    return _smooth_lerp(p, deep, t, push.contact, t_deep), fcap
+                    return _smooth_lerp(p3, deep, t, push.contact, t_deep), fcap
                 # a shove, then held still at hold_depth: an arm that yielded and comes back
                 # meets the obstacle where it stands (wedged) instead of going round it
-                hold = p + d * push.hold_depth  # (p: the leading face at the link point)
+                h = push.hold_depth  # (p3: the leading face at the link point)
+                hold = (p3[0] + d[0] * h, p3[1] + d[1] * h, p3[2] + d[2] * h)
                 return _smooth_lerp(deep, hold, t, t_deep, t_deep + self.shove_s), fcap
             # let go briskly and clear the way: the arm resumes its task right after
             t_back = min(push.release + 0.3, end)
-            back = pre - d * self.standoff
             if t < t_back:
                 return _smooth_lerp(deep, back, t, push.release, t_back), f1
-            return _smooth_lerp(back, self.park, t, t_back, end), f1
-        return self.park.copy(), self.spec.max_force
+            return _smooth_lerp(back, self._park3, t, t_back, end), f1
+        return self._park3, self.spec.max_force
