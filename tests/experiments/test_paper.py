@@ -72,12 +72,13 @@ def test_detection_and_task_metrics(paper):
 
 
 def test_localization_meets_the_bars(paper):
-    # measured (2-core AMD EPYC): 1.02 cm, 98.1 % (seeds 1-4: 1.08 cm / 95.2 %, 0.94 / 95.8,
-    # 0.96 / 96.9, 0.90 / 96.8; with refine_other_link_cost 1, 0.87 cm / 95.7 %; with the
-    # former priors too, 0.1 m and a gap scale of 1, 0.93 cm / 97.1 %). Misses by phase: the
-    # hand on link 3 2 of 716 ticks, the push on link 6 11 of 150, the push on link 3 6 of
-    # 298, the box 37 of 1502 (mostly put on the link next to the touched one: a force through
-    # their joint's axis fits both), the wedge 6 of 527
+    # measured (2-core AMD EPYC): 1.03 cm, 95.4 % (seeds 1-4: 1.12 cm / 94.9 %, 1.22 / 97.1,
+    # 0.98 / 97.9, 0.90 / 96.7), with the contact points one control period behind the loop
+    # and the noise of the counter-based stream; before those, 1.02 cm / 98.1 % (seeds 1-4:
+    # 95.2-96.9 %), when the misses by phase were: the hand on link 3 2 of 716 ticks, the push
+    # on link 6 11 of 150, the push on link 3 6 of 298, the box 37 of 1502 (mostly put on the
+    # link next to the touched one: a force through their joint's axis fits both), the wedge
+    # 6 of 527
     _, m, _ = paper
     assert m["localization.error_m_median"] <= 0.02
     assert m["localization.link_accuracy"] >= 0.95
@@ -85,10 +86,10 @@ def test_localization_meets_the_bars(paper):
 
 @pytest.mark.xfail(
     strict=False,
-    reason="not met yet; measured here (2-core AMD EPYC): force error median 14.9 % (seeds 1-4: "
-    "15.4, 12.7, 11.3, 11.0 %). SPEC eq. 5 at the true contact gives 14.1 % (13.3, 11.2, 12.1, "
-    "10.8 %): LWR4+ link 3 contacts give a rank-2 J_c, its three shoulder axes meeting in one "
-    "point; on the full-rank ticks the estimate is at 2.8 %",
+    reason="not met yet; measured here (2-core AMD EPYC): force error median 13.1 % (seeds 1-4: "
+    "14.9, 12.2, 13.7, 11.6 %). SPEC eq. 5 at the true contact gives 12.0 % (13.5, 8.0, 14.1, "
+    "11.2 %): LWR4+ link 3 contacts give a rank-2 J_c, its three shoulder axes meeting in one "
+    "point; on the full-rank ticks the estimate is at 3.0 %",
 )
 def test_force_meets_the_bar(paper):
     _, m, _ = paper
@@ -97,7 +98,7 @@ def test_force_meets_the_bar(paper):
 
 def test_force_on_full_rank_contacts(paper):
     # the observer's bar where J_c has full rank (links 5-6 here), in the closed loop:
-    # measured 2.8 % over 51 % of the force ticks (seeds 1-4: 2.7-3.0 % over 46-53 %)
+    # measured 3.0 % over 53 % of the force ticks (seeds 1-4: 2.6-3.0 % over 41-54 %)
     _, m, _ = paper
     assert m["force.rel_error_full_rank_median"] <= 0.10
     assert 0.2 < m["force.full_rank_fraction"] < 0.8

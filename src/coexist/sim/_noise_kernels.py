@@ -26,23 +26,25 @@ _INV53 = 1.0 / 9007199254740992.0  # 2^-53
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
-def _uniform(key, c):  # type: ignore[no-untyped-def]
-    # value c of the SplitMix64 stream key, as a double in [0, 1) (its top 53 bits)
+def _bits(key, c):  # type: ignore[no-untyped-def]
+    # the top 53 bits of value c of the SplitMix64 stream key, as a double (an integer)
     z = key + (c + _ONE) * _GAMMA
     z = (z ^ (z >> _S30)) * _M1
     z = (z ^ (z >> _S27)) * _M2
     z = z ^ (z >> _S31)
-    return float(np.int64(z >> _S11)) * _INV53
+    return float(np.int64(z >> _S11))
+
+
+@nb.njit(cache=True, nogil=True, inline="always")
+def _uniform(key, c):  # type: ignore[no-untyped-def]
+    # value c of the stream as a double in [0, 1)
+    return _bits(key, c) * _INV53
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
 def _open_uniform(key, c):  # type: ignore[no-untyped-def]
     # value c of the stream as a double in (0, 1): (top 53 bits + 1/2) 2^-53
-    z = key + (c + _ONE) * _GAMMA
-    z = (z ^ (z >> _S30)) * _M1
-    z = (z ^ (z >> _S27)) * _M2
-    z = z ^ (z >> _S31)
-    return (float(np.int64(z >> _S11)) + 0.5) * _INV53
+    return (_bits(key, c) + 0.5) * _INV53
 
 
 # Acklam's rational approximation of the standard normal quantile (relative error < 1.2e-9)
