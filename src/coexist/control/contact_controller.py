@@ -63,6 +63,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from coexist._vec import norm
 from coexist.control.controller_config import ControllerConfig
 from coexist.control.damped_pseudoinverse import DampedPseudoinverse
 from coexist.control.joint_limiter import JointLimiter
@@ -124,7 +125,7 @@ class ControlOutput(NamedTuple):
 
 def _vec3(name: str, v: object) -> np.ndarray:
     if type(v) is np.ndarray and v.dtype == np.float64 and v.shape == (3,):
-        if math.isfinite(float(v.dot(v))):
+        if math.isfinite(float(v @ v)):
             return v
     arr = np.asarray(v, dtype=float)
     if arr.shape != (3,):
@@ -342,7 +343,7 @@ class ContactController:
         self.trajectory.sample(self._tau, self._xd, self._vd)
         start = self._x.copy()
         delta = self._xd - start
-        dist = float(np.linalg.norm(delta))
+        dist = norm(delta)
         T = max(self.config.resume_min_time, 1.875 * dist / self.config.resume_speed)
         self._reentry = (start, delta, t, T)
         self._mode = "reentry"
@@ -386,7 +387,7 @@ class ContactController:
         detected = False
         if contact is not None:
             f = _vec3("force", contact.force)
-            f_norm = math.sqrt(float(f.dot(f)))
+            f_norm = norm(f)
             detected = bool(contact.detected)
             if contact.point is not None:
                 if contact.link is None:
@@ -459,7 +460,7 @@ class ContactController:
             else:
                 self._point_world(self._anchor_fid, self._anchor_local, data, self._xc)
                 np.subtract(self.x_cd, self._xc, out=self._e_adm)
-                e2 = float(self._e_adm.dot(self._e_adm))
+                e2 = float(self._e_adm @ self._e_adm)
                 if f_norm <= self._f_release and e2 <= cfg.admittance_tolerance**2:
                     if self._recovered_since is None:
                         self._recovered_since = t
@@ -521,7 +522,7 @@ class ContactController:
             np.multiply(self.k_e, e, out=xcd)
             xcd += f
             xcd *= self.k_a
-            speed = math.sqrt(float(xcd.dot(xcd)))
+            speed = norm(xcd)
             if speed > cfg.max_contact_speed:
                 xcd *= cfg.max_contact_speed / speed
             np.matmul(Jcp, xcd, out=a)  # eq. 7
@@ -554,5 +555,5 @@ class ContactController:
             x.copy(),
             xd.copy(),
             self._e_adm.copy(),
-            math.sqrt(float(diff.dot(diff))),
+            norm(diff),
         )

@@ -34,6 +34,7 @@ from typing import NamedTuple
 import numpy as np
 
 from coexist._optional import optional_module
+from coexist._vec import norm
 from coexist.depth.backends import Backend, get_backend
 from coexist.depth.camera import Camera
 from coexist.depth.distances import DEFAULT_RHO, DistanceImage, depth_distances
@@ -515,7 +516,7 @@ class ContactLocalizer:
             link,
             position,
             float(di.distance_at(y, x)),
-            float(np.linalg.norm(p_obst - position)),
+            norm(p_obst - position),
             float(direct_d),
             (x, y),
             cam.name,
@@ -530,8 +531,7 @@ class ContactLocalizer:
         tol = max(self.tie_tol, 1e-9)
         for c in sorted(candidates, key=lambda c: (np.floor(c.distance / tol), c.direct_distance)):
             if any(
-                k.link == c.link and np.linalg.norm(k.position - c.position) < self.fuse_radius
-                for k in kept
+                k.link == c.link and norm(k.position - c.position) < self.fuse_radius for k in kept
             ):
                 continue
             kept.append(c)

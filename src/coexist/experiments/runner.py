@@ -35,6 +35,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from coexist._vec import norm
 from coexist.control.contact_controller import ContactController, ContactInput, ControlState
 from coexist.control.controller_config import ControllerConfig
 from coexist.control.inverse_kinematics import position_ik
@@ -621,7 +622,7 @@ def _run_scenario(
                             est = complete_along_normal(est, ref.normal)
                         stay_link = ref.link
                         stay_local = _to_link(model, s.q, ref.link, ref.position)
-                        if ref.unexplained_nm <= REFINE_FRESH_REL * float(np.linalg.norm(r)):
+                        if ref.unexplained_nm <= REFINE_FRESH_REL * norm(r):
                             # the residual alone pins the point down: it is a fresh one,
                             # even while the camera sees nothing near the arm
                             point_t = s.t
@@ -641,7 +642,7 @@ def _run_scenario(
             truth = world.contacts()
             f_true = np.sum([c.force for c in truth], axis=0) if truth else np.zeros(3)
             if truth:
-                w = np.array([np.linalg.norm(c.force) for c in truth]) + 1e-12
+                w = np.array([norm(c.force) for c in truth]) + 1e-12
                 p_true = (
                     np.sum([wi * c.position for wi, c in zip(w, truth, strict=True)], 0) / w.sum()
                 )
@@ -664,8 +665,8 @@ def _run_scenario(
             # is one contact, Remark 2: either link and either touch point is right)
             if truth and c_pos is not None:
                 touched = {c.link for c in truth}
-                point_error = min(float(np.linalg.norm(c_pos - c.position)) for c in truth)
-                depth_error = min(float(np.linalg.norm(depth_pos - c.position)) for c in truth)
+                point_error = min(norm(c_pos - c.position) for c in truth)
+                depth_error = min(norm(depth_pos - c.position) for c in truth)
                 link_touched, depth_touched = c_link in touched, depth_link in touched
             else:
                 point_error = depth_error = np.nan

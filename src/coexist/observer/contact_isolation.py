@@ -19,6 +19,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from coexist._vec import norm
 from coexist.errors import InputError
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 
@@ -69,6 +70,6 @@ def isolate_contact(
     estimates = [estimate_force(J, r, atol=atol) for J in jacobians]
     unexplained = np.array([e.residual_nm for e in estimates])
     best = int(np.argmin(unexplained))
-    margin = max(rel_margin * float(np.linalg.norm(r)), abs_margin_nm)
+    margin = max(rel_margin * norm(r), abs_margin_nm)
     index = best if unexplained[0] - unexplained[best] > margin else 0
     return Isolation(index, estimates[index], unexplained)

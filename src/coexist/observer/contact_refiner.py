@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 from coexist._optional import optional_module
+from coexist._vec import norm
 from coexist.errors import InputError, UnknownNameError
 from coexist.observer.force_estimator import ForceEstimate, estimate_force
 from coexist.robot.mesh import TriMesh, face_normals, sample_surface_faces
@@ -409,7 +410,7 @@ class ContactRefiner:
             normal,
             est,
             est.residual_nm,
-            float(np.linalg.norm(x - best_prior)),
+            norm(x - best_prior),
             float(cost),
             time.perf_counter() - t0,
             link_costs,

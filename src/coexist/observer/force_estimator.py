@@ -17,6 +17,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy.linalg.lapack import dgesdd as _gesdd
 
+from coexist._vec import norm
 from coexist.errors import InputError
 
 
@@ -68,7 +69,7 @@ def estimate_force(
         raise InputError(
             f"contact Jacobian must be (3k, n) with n = len(r) = {r.shape}, got {J.shape}"
         )
-    if not (math.isfinite(np.vdot(J, J)) and math.isfinite(r.dot(r))):
+    if not (math.isfinite(np.vdot(J, J)) and math.isfinite(r @ r)):
         raise InputError("contact Jacobian and residual must be finite")
     # J_c^T = U S V^T  with U (n, m), V (m, m): F = V S^-1 U^T r on the kept directions.
     # LAPACK's gesdd straight away: numpy's svd wrapper costs more than the 7x3 SVD itself.
@@ -80,7 +81,7 @@ def estimate_force(
     coeff = r @ Uk
     force = Vk @ (coeff / sk)
     e = r - Uk @ coeff
-    residual = math.sqrt(e.dot(e))
+    residual = norm(e)
     cond = float(sk[0] / sk[-1]) if rank else float("inf")
     return ForceEstimate(force, Vk, rank, s, cond, residual)
 
@@ -112,7 +113,7 @@ def complete_along_normal(
     if f0.shape != (3,):
         raise InputError(f"one contact's force (3,) is needed, got {f0.shape}")
     n = np.asarray(normal, dtype=float)
-    nn = float(np.linalg.norm(n)) if n.shape == (3,) else float("nan")
+    nn = norm(n) if n.shape == (3,) else float("nan")
     if not (math.isfinite(nn) and nn > 0):
         raise InputError(f"normal must be a finite nonzero (3,) vector, got {normal!r}")
     if not max_gain > 0:
@@ -123,8 +124,8 @@ def complete_along_normal(
     V = estimate.observable  # (3, rank)
     # the null-space direction nearest to n, scaled: N c = n - V V^T n
     nc = n - V @ (V.T @ n)
-    c2 = float(nc.dot(nc))
+    c2 = float(nc @ nc)
     if c2 < 1e-12:
         return estimate
-    a = float(n.dot(f0)) / max(1.0 - c2, 1.0 / max_gain)
+    a = float(n @ f0) / max(1.0 - c2, 1.0 / max_gain)
     return estimate._replace(force=f0 + a * nc)

@@ -135,12 +135,14 @@ class RobotModel:
 
     def check_q(self, q: np.ndarray, name: str = "q") -> np.ndarray:
         """``q`` as a float array of shape (n,), or :class:`InputError` saying what is wrong."""
-        # fast path for the 200 Hz loop: q.q is finite iff every entry is (|q| < 1e154)
+        # fast path for the 200 Hz loop: the sum is finite iff every entry is (short of an
+        # overflow, which the slow path below sorts out), in plain Python: NumPy's dot
+        # releases the GIL around BLAS, and a thread beside the loop takes it each time
         if (
             type(q) is np.ndarray
             and q.dtype == np.float64
             and q.shape == self._shape
-            and math.isfinite(q.dot(q))
+            and math.isfinite(sum(q.tolist()))
         ):
             return q
         arr = np.asarray(q, dtype=float)
@@ -212,7 +214,7 @@ class RobotModel:
         """
         q = self.check_q(q)
         point = np.asarray(point, dtype=float)
-        if point.shape != (3,) or not math.isfinite(point.dot(point)):
+        if point.shape != (3,) or not math.isfinite(float(point @ point)):
             raise InputError(f"contact point must be a finite (3,) world position, got {point}")
         fid = self.frame_id(link)
         J = pin.computeFrameJacobian(self.model, self.data, q, fid, _WORLD_ALIGNED)

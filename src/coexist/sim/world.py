@@ -19,6 +19,7 @@ from typing import NamedTuple
 import mujoco
 import numpy as np
 
+from coexist._vec import norm
 from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.errors import SimulationError
 from coexist.robot.description import RobotDescription
@@ -511,8 +512,8 @@ def _joint_axis_and_type(pm: object, jid: int) -> tuple[np.ndarray, bool]:
     pin.computeJointJacobians(pm, data, q)
     J = pin.getJointJacobian(pm, data, jid, pin.ReferenceFrame.LOCAL)
     S = J[:, pm.joints[jid].idx_v]  # type: ignore[attr-defined]
-    if np.linalg.norm(S[3:]) > 1e-9:
-        return S[3:] / np.linalg.norm(S[3:]), True
-    if np.linalg.norm(S[:3]) > 1e-9:
-        return S[:3] / np.linalg.norm(S[:3]), False
+    if norm(S[3:]) > 1e-9:
+        return S[3:] / norm(S[3:]), True
+    if norm(S[:3]) > 1e-9:
+        return S[:3] / norm(S[:3]), False
     raise SimulationError(f"joint {jid} has an empty motion subspace")
