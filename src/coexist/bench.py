@@ -110,6 +110,7 @@ def _load_all() -> None:
     import coexist.depth.bench  # noqa: F401
     import coexist.observer.bench  # noqa: F401
     import coexist.robot.bench  # noqa: F401
+    import coexist.sim.bench  # noqa: F401
 
 
 def run(prefixes: Sequence[str] = ()) -> tuple[list[Figure], dict[str, object]]:

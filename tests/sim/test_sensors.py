@@ -241,3 +241,18 @@ def test_noise_draws_are_uniform_and_normal() -> None:
     assert np.abs(corr[~np.eye(5, dtype=bool)]).max() < 0.01  # 1/sqrt(120000) = 0.003
     other = noise_draws((300, 400), 12346)[2]
     assert abs(np.corrcoef(n.ravel(), other.ravel())[0, 1]) < 0.01
+
+
+def test_sensor_benchmarks_are_registered() -> None:
+    from coexist import bench
+
+    figures, machine = bench.run(["sensor"])
+    names = {f.name: f for f in figures}
+    assert set(names) == {
+        "sensor.depth_ms",
+        "sensor.depth_whole_ms",
+        "sensor.noise_ms",
+        "sensor.noise_numpy_ms",
+    }
+    assert names["sensor.noise_ms"].reference == "sensor.noise_numpy_ms"
+    assert all(np.all(f.samples > 0) for f in figures) and machine["cores"]

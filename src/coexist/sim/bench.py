@@ -1,0 +1,79 @@
+"""Benchmarks of the simulated depth sensor (registered with :mod:`coexist.bench`).
+
+One frame of the LWR4+ world from the default Kinect V2 (512x424): MuJoCo's depth render with
+the static scene rendered once (against the whole scene each frame), and the Kinect noise
+(numba, drawing its numbers in the kernel, against the NumPy reference with its arrays).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from coexist.bench import Figure, register, time_call
+
+_Q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
+
+
+@register("sensor")
+def bench_sensor() -> list[Figure]:
+    from coexist._optional import optional_module
+    from coexist.robot import load_description
+    from coexist.sim.render import Renderer
+    from coexist.sim.sensors import KinectNoise, apply_noise_numpy, noise_draws
+    from coexist.sim.world import World
+
+    figures: list[Figure] = []
+    with World(load_description("lwr4p"), q0=_Q) as world:
+        cam = world.cameras[0]
+        k = cam.intrinsics
+        with (
+            Renderer(world.model, k.width, k.height, samples=0) as fast,
+            Renderer(world.model, k.width, k.height, samples=0, cache_static=False) as whole,
+        ):
+            figures.append(
+                Figure(
+                    "sensor.depth_ms",
+                    "ms",
+                    time_call(lambda: fast.depth(world.data, cam.name), "ms", 60, 1),
+                    reference="sensor.depth_whole_ms",
+                    note="MuJoCo depth render, 512x424, the static scene rendered once",
+                )
+            )
+            figures.append(
+                Figure(
+                    "sensor.depth_whole_ms",
+                    "ms",
+                    time_call(lambda: whole.depth(world.data, cam.name), "ms", 60, 1),
+                    note="the same, the whole scene each frame",
+                )
+            )
+            exact = fast.depth(world.data, cam.name)
+    noise = KinectNoise()
+    rng = np.random.default_rng(0)
+    compiled = optional_module("coexist.sim._noise_kernels") is not None
+    figures.append(
+        Figure(
+            "sensor.noise_ms",
+            "ms",
+            time_call(lambda: noise.apply(exact, k.near, k.far, rng), "ms", 60, 1),
+            reference="sensor.noise_numpy_ms",
+            note=("numba" if compiled else "NumPy (numba not installed)")
+            + f": Kinect noise on one 512x424 frame "
+            f"({np.mean((exact >= k.near) & (exact <= k.far)) * 100:.0f} % in range)",
+        )
+    )
+
+    def reference() -> None:
+        key = noise.frame_key(rng)
+        draws = noise_draws(exact.shape, key)
+        apply_noise_numpy(exact, *draws, True, *noise._params(k.near, k.far))
+
+    figures.append(
+        Figure(
+            "sensor.noise_numpy_ms",
+            "ms",
+            time_call(reference, "ms", 5, 1),
+            note="the NumPy reference: noise_draws + apply_noise_numpy",
+        )
+    )
+    return figures
