@@ -30,23 +30,17 @@ def bench_sensor() -> list[Figure]:
             Renderer(world.model, k.width, k.height, samples=0) as fast,
             Renderer(world.model, k.width, k.height, samples=0, cache_static=False) as whole,
         ):
-            figures.append(
-                Figure(
-                    "sensor.depth_ms",
-                    "ms",
-                    time_call(lambda: fast.depth(world.data, cam.name), "ms", 60, 1),
-                    reference="sensor.depth_whole_ms",
-                    note="MuJoCo depth render, 512x424, the static scene rendered once",
-                )
-            )
-            figures.append(
-                Figure(
-                    "sensor.depth_whole_ms",
-                    "ms",
-                    time_call(lambda: whole.depth(world.data, cam.name), "ms", 60, 1),
-                    note="the same, the whole scene each frame",
-                )
-            )
+            for name, renderer, ref, note in (
+                ("sensor.depth_ms", fast, "sensor.depth_whole_ms", "the static scene once"),
+                ("sensor.depth_whole_ms", whole, None, "the whole scene each frame"),
+            ):
+
+                def one(r: Renderer = renderer) -> None:
+                    r.depth(world.data, cam.name)
+
+                samples = time_call(one, "ms", 60, 1)
+                note = f"MuJoCo depth render, 512x424, {note}"
+                figures.append(Figure(name, "ms", samples, reference=ref, note=note))
             exact = fast.depth(world.data, cam.name)
     noise = KinectNoise()
     rng = np.random.default_rng(0)
