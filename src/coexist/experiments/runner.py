@@ -716,7 +716,6 @@ def _run_scenario(
         wall = time.perf_counter() - t_wall
         bar.close()
         vision.close()
-        worker.close()
         snaps.render()
         return RunResult(
             sc,

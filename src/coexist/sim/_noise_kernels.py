@@ -15,11 +15,11 @@ import math
 import numba as nb
 import numpy as np
 
-#: draws per pixel, in the stream's order: edge event, flying mix, missing, normal
-DRAWS_PER_PIXEL = 4
-_GAMMA = np.uint64(0x9E3779B97F4A7C15)
-_M1 = np.uint64(0xBF58476D1CE4E5B9)
-_M2 = np.uint64(0x94D049BB133111EB)
+# the constants of the NumPy reference, which defines the stream and the quantile
+from coexist.sim.sensors import _ACKLAM, _DRAWS_PER_PIXEL, _P_LOW, _SPLITMIX
+
+DRAWS_PER_PIXEL = _DRAWS_PER_PIXEL
+_GAMMA, _M1, _M2 = (np.uint64(c) for c in _SPLITMIX)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 _ONE = np.uint64(1)
 _INV53 = 1.0 / 9007199254740992.0  # 2^-53
@@ -48,15 +48,8 @@ def _open_uniform(key, c):  # type: ignore[no-untyped-def]
 
 
 # Acklam's rational approximation of the standard normal quantile (relative error < 1.2e-9)
-_A = (-39.69683028665376, 220.9460984245205, -275.9285104469687, 138.3577518672690,
-      -30.66479806614716, 2.506628277459239)  # fmt: skip
-_B = (-54.47609879822406, 161.5858368580409, -155.6989798598866, 66.80131188771972,
-      -13.28068155288572)  # fmt: skip
-_C = (-7.784894002430293e-03, -3.223964580411365e-01, -2.400758277161838e00,
-      -2.549732539343734e00, 4.374664141464968e00, 2.938163982698783e00)  # fmt: skip
-_D = (7.784695709041462e-03, 3.224671290700398e-01, 2.445134137142996e00,
-      3.754408661907416e00)  # fmt: skip
-P_LOW = 0.02425
+_A, _B, _C, _D = _ACKLAM
+P_LOW = _P_LOW
 
 
 @nb.njit(cache=True, nogil=True, inline="always")
