@@ -70,8 +70,17 @@ def _team(size: int | None = None) -> Iterator[None]:
             nb.set_num_threads(old)
 
 
-def _jit(parallel: bool = False):  # type: ignore[no-untyped-def]
-    return nb.njit(cache=True, nogil=True, error_model="numpy", parallel=parallel)
+def _jit(parallel: bool = False, inline: bool = False):  # type: ignore[no-untyped-def]
+    # inline: the helper is inlined into its callers at numba's IR level. numba compiles each
+    # function apart and does not inline across them, and a call per vertex, face or pixel
+    # cost most of the work (a face's setup 40 -> 11 ns measured, the same arithmetic)
+    return nb.njit(
+        cache=True,
+        nogil=True,
+        error_model="numpy",
+        parallel=parallel,
+        inline="always" if inline else "never",
+    )
 
 
 class _Parallel:
@@ -95,7 +104,7 @@ class _Parallel:
         return self.parallel(*args)
 
 
-@_jit()
+@_jit(inline=True)
 def _project_vertex(verts, vtf, tfs, fx, fy, cx, cy, out, i):  # type: ignore[no-untyped-def]
     k = vtf[i]
     x, y, z = verts[i, 0], verts[i, 1], verts[i, 2]
@@ -113,7 +122,7 @@ def _project(verts, vtf, tfs, fx, fy, cx, cy, out):  # type: ignore[no-untyped-d
         _project_vertex(verts, vtf, tfs, fx, fy, cx, cy, out, i)
 
 
-@_jit()
+@_jit(inline=True)
 def _draw_rows(proj, faces, f, label, x0, x1, ya, yb, depth, ids):  # type: ignore[no-untyped-def]
     a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
     u0, v0, z0 = proj[a, 0], proj[a, 1], proj[a, 2]
@@ -140,7 +149,7 @@ def _draw_rows(proj, faces, f, label, x0, x1, ya, yb, depth, ids):  # type: igno
                 ids[yi, xi] = label
 
 
-@_jit()
+@_jit(inline=True)
 def _face_box(proj, faces, height, width, znear, cull, box, f):  # type: ignore[no-untyped-def]
     # box[f] = (x0, x1, y0, y1) of the pixel centres face f may cover; x0 > x1 when none
     a, b, c = faces[f, 0], faces[f, 1], faces[f, 2]
@@ -614,7 +623,7 @@ def _integral(df, max_depth, y0, x0, S):  # type: ignore[no-untyped-def]
             S[i + 1, j + 1] = S[i, j + 1] + acc
 
 
-@_jit()
+@_jit(inline=True)
 def _half(d, f, rho, limit):  # type: ignore[no-untyped-def]
     den = d - rho
     if den <= 1e-6:
@@ -767,7 +776,7 @@ def distance_summary(dist, d_th):  # type: ignore[no-untyped-def]
     return flat, best, y0, y1, x0, x1
 
 
-@_jit()
+@_jit(inline=True)
 def _nan_to_num(t):  # type: ignore[no-untyped-def]
     if math.isnan(t):
         return 0.0

@@ -125,16 +125,22 @@ class Camera:
     name: str = "kinect"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "pose", check_rigid(self.pose, f"camera {self.name!r} pose"))
-
-    @property
-    def world_to_camera(self) -> np.ndarray:
-        """(4, 4) inverse of :attr:`pose`."""
-        R, t = self.pose[:3, :3], self.pose[:3, 3]
+        # a read-only copy: the inverse below is computed once, and a caller's array changed
+        # later must not move the camera behind it
+        pose = np.array(check_rigid(self.pose, f"camera {self.name!r} pose"))
+        pose.setflags(write=False)
+        object.__setattr__(self, "pose", pose)
+        R, t = pose[:3, :3], pose[:3, 3]
         T = np.eye(4)
         T[:3, :3] = R.T
         T[:3, 3] = -R.T @ t
-        return T
+        T.setflags(write=False)
+        object.__setattr__(self, "_world_to_camera", T)
+
+    @property
+    def world_to_camera(self) -> np.ndarray:
+        """(4, 4) inverse of :attr:`pose` (read-only)."""
+        return self._world_to_camera  # type: ignore[attr-defined, no-any-return]
 
     def project(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) pixel coordinates ``(u, v, depth)`` of world points (N, 3) [m] (eq. 8)."""

@@ -113,6 +113,7 @@ class RobotModel:
             )
         self.ee_frame = description.ee_frame
         self._frame_ids = {name: full.getFrameId(name) for name in self.link_names}
+        self._poses_ids: dict[tuple[str, ...], list[int]] = {}
         self._ee_id = self.frame_id(self.ee_frame)
         self._J6 = np.zeros((6, self.n))
         self._IS = np.hstack([np.eye(3), np.zeros((3, 3))])
@@ -175,10 +176,13 @@ class RobotModel:
     def link_poses(self, q: np.ndarray, links: tuple[str, ...] | None = None) -> np.ndarray:
         """(k, 4, 4) world poses of ``links`` (default: all links, in ``link_names`` order)."""
         q = self.check_q(q)
-        links = self.link_names if links is None else links
-        ids = [self.frame_id(name) for name in links]
+        links = self.link_names if links is None else tuple(links)
+        ids = self._poses_ids.get(links)
+        if ids is None:  # the renderer asks for the same links twice per frame: look up once
+            ids = self._poses_ids[links] = [self.frame_id(name) for name in links]
         self._fk(q)
-        return np.stack([self.data.oMf[i].homogeneous for i in ids])
+        oMf = self.data.oMf
+        return np.array([oMf[i].homogeneous for i in ids])
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
         """World position of the end-effector frame [m], shape (3,)."""
