@@ -87,6 +87,22 @@ class Refinement(NamedTuple):
 DEFAULT_RESIDUAL_STD_NM = 0.2
 
 
+# a link's rotation R (3, 3), origin o (3,), and Jacobian rows Jv, Jw (3, n) of its origin,
+# world-aligned, at one configuration; contiguous, as the compiled search takes them
+_LinkKinematics = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def _link_kinematics(robot: RobotModel, q: np.ndarray, link: str) -> _LinkKinematics:
+    T = robot.link_pose(q, link)
+    J6 = robot.link_jacobian(q, link)
+    return (
+        np.ascontiguousarray(T[:3, :3]),
+        np.ascontiguousarray(T[:3, 3]),
+        np.ascontiguousarray(J6[:3]),
+        np.ascontiguousarray(J6[3:]),
+    )
+
+
 def _plus(found: _Found, extra: float) -> _Found:
     """``found`` with ``extra`` added to its cost."""
     return (found[0] + extra, found[1], found[2], found[3]) if extra else found
@@ -362,6 +378,9 @@ class ContactRefiner:
                     f"prior_stds_m must be one positive finite spread per prior "
                     f"({len(priors)}) [m], got {prior_stds_m}"
                 )
+        # each link's pose and Jacobian at q, computed once: every prior's coarse and fine
+        # searches visit the same links
+        kin: dict[str, _LinkKinematics] = {}
         best: _Found | None = None
         best_prior = np.zeros(3)
         # for a switch test, per link: the cheapest coarse sample over all priors, and the
@@ -376,7 +395,9 @@ class ContactRefiner:
                 raise InputError(f"prior point must be 3 finite coordinates [m], got {prior}")
             if link is not None and link not in self._coarse:
                 raise UnknownNameError("candidate link", link, self.links)
-            found_on = self._search(q, r, prior, link, self._coarse, None, stay_on, track, spread)
+            found_on = self._search(
+                kin, q, r, prior, link, self._coarse, None, stay_on, track, spread
+            )
             if not found_on:
                 continue
             if switch_test is not None:
@@ -385,7 +406,9 @@ class ContactRefiner:
                     if held is None or f[0] + extra < held[0][0] + held[3]:
                         per_link[name] = (f, prior, link, extra, spread)
             coarse = min(found_on.values(), key=lambda f: f[0])
-            found = _plus(self._fine_pass(q, r, prior, link, coarse, stay_on, track, spread), extra)
+            found = _plus(
+                self._fine_pass(kin, q, r, prior, link, coarse, stay_on, track, spread), extra
+            )
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:
@@ -397,7 +420,9 @@ class ContactRefiner:
             fine_on = {best[1]: (best, best_prior)}
             for name, (coarse, prior, prior_link, extra, spread) in per_link.items():
                 if name != best[1]:
-                    f = self._fine_pass(q, r, prior, prior_link, coarse, stay_on, track, spread)
+                    f = self._fine_pass(
+                        kin, q, r, prior, prior_link, coarse, stay_on, track, spread
+                    )
                     fine_on[name] = (_plus(f, extra), prior)
             link_costs = {name: v[0][0] for name, v in fine_on.items()}
             best, best_prior = fine_on[switch_test.update(link_costs)]
@@ -418,6 +443,7 @@ class ContactRefiner:
 
     def _fine_pass(
         self,
+        kin: dict[str, _LinkKinematics],
         q: np.ndarray,
         r: np.ndarray,
         prior: np.ndarray,
@@ -429,12 +455,13 @@ class ContactRefiner:
     ) -> _Found:
         """The cheaper of the coarse best and the best fine sample around it, on its link."""
         reach = (coarse[1], coarse[2], 1.5 * self.spacing)
-        fine = self._search(q, r, prior, prior_link, self._fine, reach, stay_on, track, spread)
+        fine = self._search(kin, q, r, prior, prior_link, self._fine, reach, stay_on, track, spread)
         f = fine.get(coarse[1])
         return f if f is not None and f[0] <= coarse[0] else coarse
 
     def _search(
         self,
+        kin: dict[str, _LinkKinematics],
         q: np.ndarray,
         r: np.ndarray,
         prior: np.ndarray,
@@ -447,7 +474,8 @@ class ContactRefiner:
     ) -> dict[str, _Found]:
         """Per link, (cost, link, point, normal) of its cheapest admissible sample (links
         without one left out): within ``radius`` of the prior, or within ``around = (link,
-        centre, reach)``; ``track``: (previous point, 1 / track_std_m^2), the second 0 when
+        centre, reach)``; ``kin``: the links' kinematics at ``q`` found so far (filled in);
+        ``track``: (previous point, 1 / track_std_m^2), the second 0 when
         there is none; ``inv_sd2``: the prior's 1 / sigma_d^2 [1/m^2]."""
         prev, inv_st2 = track
         best: dict[str, _Found] = {}
@@ -457,24 +485,25 @@ class ContactRefiner:
             links, centre, reach = (around[0],), around[1], around[2]
         fast = _fast_kernels()
         for link in links:
-            T = self.robot.link_pose(q, link)
-            R, o = T[:3, :3], T[:3, 3]
+            lk = kin.get(link)
+            if lk is None:
+                lk = kin[link] = _link_kinematics(self.robot, q, link)
+            R, o, Jv, Jw = lk
             s = surfaces[link]
             extra = self.other_link_cost if prior_link is not None and link != prior_link else 0.0
             if stay_on is not None and link != stay_on:
                 extra += self.switch_cost
             if fast is not None:  # the same search, one compiled pass over the samples
-                J6 = self.robot.link_jacobian(q, link)
                 c, k = fast.search_link(
                     s.points,
                     s.normals,
-                    np.ascontiguousarray(R),
-                    np.ascontiguousarray(o),
+                    R,
+                    o,
                     prior,
                     np.asarray(centre, dtype=float),
                     float(reach**2),
-                    np.ascontiguousarray(J6[:3]),
-                    np.ascontiguousarray(J6[3:]),
+                    Jv,
+                    Jw,
                     r,
                     self._w,
                     self._eps_w,
@@ -494,8 +523,7 @@ class ContactRefiner:
                 continue
             pw = pw[near]
             nw = s.normals[near] @ R.T
-            J6 = self.robot.link_jacobian(q, link)
-            un2, f = _costs(J6[:3], J6[3:], o, pw, r, self._eps_w, self._w)
+            un2, f = _costs(Jv, Jw, o, pw, r, self._eps_w, self._w)
             fn = np.linalg.norm(f, axis=1)
             push = -np.einsum("ki,ki->k", f, nw) / np.maximum(fn, 1e-12)
             ok = (push >= self.min_push_cos) | (fn < 1e-9)
