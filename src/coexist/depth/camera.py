@@ -123,6 +123,7 @@ class Camera:
     intrinsics: Intrinsics
     pose: np.ndarray = field(default_factory=lambda: np.eye(4))
     name: str = "kinect"
+    _world_to_camera: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # a read-only copy: the inverse below is computed once, and a caller's array changed
@@ -140,7 +141,7 @@ class Camera:
     @property
     def world_to_camera(self) -> np.ndarray:
         """(4, 4) inverse of :attr:`pose` (read-only)."""
-        return self._world_to_camera  # type: ignore[attr-defined, no-any-return]
+        return self._world_to_camera
 
     def project(self, points_world: np.ndarray) -> np.ndarray:
         """(N, 3) pixel coordinates ``(u, v, depth)`` of world points (N, 3) [m] (eq. 8)."""

@@ -541,11 +541,10 @@ def _run_scenario(
             if not (d.detected or lc.when == "always"):
                 last_points, last_local = (), []  # nothing stale once the contact is over
             else:
-                if job is not None and job_detected and job.localization.points:
-                    got = job.localization
-                    last_points, last_point_t = got.points, job.t
+                if job is not None and loc is not None and job_detected and loc.points:
+                    last_points, last_point_t = loc.points, job.t
                     # material points of their links: they follow the arm until the next ones
-                    last_local = [_to_link(model, got.q, p.link, p.position) for p in got.points]
+                    last_local = [_to_link(model, loc.q, p.link, p.position) for p in loc.points]
                 if s.t + 1e-9 >= next_loc and worker.has_frames:
                     next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
                     worker.submit(s.t, s.q)

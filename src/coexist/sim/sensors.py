@@ -211,7 +211,7 @@ def noise_draws(
     the numba kernel, which computes only those it uses."""
     h, w = shape
     c = np.arange(h * w, dtype=np.uint64).reshape(h, w) * np.uint64(_DRAWS_PER_PIXEL)
-    u, mix, r, g = (_splitmix_bits(key, c + np.uint64(j)) for j in range(4))
+    u, mix, r, g = (_splitmix_bits(key, c + np.uint64(j)) for j in range(_DRAWS_PER_PIXEL))
     scale = 2.0**-53
     n = table_normal((g + 0.5) * scale)
     return u * scale, mix * scale, n, r * scale
