@@ -11,7 +11,7 @@ import pytest
 from scenes import pose
 
 from coexist.depth import _numpy_kernels as K
-from coexist.depth.camera import Camera, Intrinsics
+from coexist.depth.camera import Camera, Intrinsics, look_at
 from coexist.depth.distances import DistanceImage
 from coexist.depth.filter import FilteredFrame
 from coexist.depth.localizer import _summary
@@ -339,3 +339,38 @@ def test_region_kernels_match_scipy() -> None:
     np.testing.assert_array_equal(
         numba_kernels.region_minima(m, np.zeros((5, 5), np.int16), d), [24, 4]
     )
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_patch_point_kernel_matches_the_reference(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    dv, ids, df = _scene(rng)
+    k = CAM.intrinsics
+    cand = np.array([True, True])
+    ry, rx = np.nonzero(ids >= 0)
+    origin: list[tuple[int, int]] = []
+    dist, near = numba_kernels.distances(
+        dv, ids, cand, df, 4.5, k.fx, k.fy, k.cx, k.cy, 0.15,
+        robot_box=(ry.min(), ry.max(), rx.min(), rx.max()), origin=origin,
+    )  # fmt: skip
+    oy, ox = origin[0]
+    # a camera that is not at the origin: the points come back in the world
+    cam = Camera(k, look_at([0.3, -0.2, 1.1], [1.0, 0.4, 2.0]), "tilted")
+    seeds = np.argwhere(np.isfinite(dist))
+    assert len(seeds) > 20
+    for sy, sx in seeds[rng.choice(len(seeds), 20, replace=False)]:
+        y, x = int(sy) + oy, int(sx) + ox
+        for radius, tie, direct_tol in ((40, 0.005, 0.1), (3, 0.05, 0.0), (100, 1.0, np.inf)):
+            args = (dist, near, (oy, ox), ids, dv, df, y, x, radius, tie, direct_tol)
+            want = K.patch_point(*args, k.pinhole, cam.pose)
+            got = numba_kernels.patch_point(*args, k.pinhole, cam.pose)
+            np.testing.assert_allclose(got[0], want[0], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(got[1], want[1], rtol=0, atol=1e-12)
+            assert got[2] == pytest.approx(want[2], abs=1e-12)
+            if direct_tol == np.inf:  # every patch pixel: the mean of eq. 9's points
+                mask = (dist <= dist[y - oy, x - ox] + np.float32(tie)) & (
+                    ids[oy : oy + dist.shape[0], ox : ox + dist.shape[1]] == ids[y, x]
+                )
+                py, px = K.patch(mask, y - oy, x - ox)
+                p = cam.back_project(px + ox, py + oy, dv[py + oy, px + ox])
+                np.testing.assert_allclose(want[0], p.mean(axis=0), rtol=0, atol=1e-12)

@@ -914,3 +914,69 @@ def region_minima(mask, ids, dist):  # type: ignore[no-untyped-def]
     for i in range(len(order)):
         out[i] = best_at[order[i]]
     return out
+
+
+@_jit()
+def patch_point(dist, nearest, origin, ids, dv, df, y, x, radius, tie_tol, direct_tol, k, pose):  # type: ignore[no-untyped-def]
+    """:func:`coexist.depth._numpy_kernels.patch_point` in one pass: the patch by flood fill
+    (pixels in raster order), the same float64 expressions per pixel. One compiled call in
+    place of about forty small NumPy ones, per contact point of every localisation."""
+    oy, ox = origin[0], origin[1]
+    h, w = dist.shape
+    a, b = max(y - radius - oy, 0), max(min(y + radius - oy + 1, h), 0)
+    c, d = max(x - radius - ox, 0), max(min(x + radius - ox + 1, w), 0)
+    sh, sw = b - a, d - c
+    thr = dist[y - oy, x - ox] + np.float32(tie_tol)  # float32, as NumPy's
+    link = ids[y, x]
+    mask = np.empty((sh, sw), np.bool_)
+    for i in range(sh):
+        for j in range(sw):
+            mask[i, j] = dist[a + i, c + j] <= thr and ids[oy + a + i, ox + c + j] == link
+    lab = np.zeros((sh, sw), np.int32)
+    queue = np.empty(sh * sw, np.int64)
+    n = _grow(mask, np.zeros((sh, sw), np.int8), lab, 1, y - oy - a, x - ox - c, queue)
+    flat = np.sort(queue[:n])
+    fx, fy, cx, cy = k[0], k[1], k[2], k[3]
+    W = df.shape[1]
+    pr = np.empty((n, 3))
+    po = np.empty((n, 3))
+    direct = np.empty(n)
+    best = np.inf
+    for i in range(n):
+        yy = flat[i] // sw + a + oy
+        xx = flat[i] % sw + c + ox
+        o = nearest[yy - oy, xx - ox]
+        qy, qx = o // W, o % W
+        zv = np.float64(dv[yy, xx])
+        zf = np.float64(df[qy, qx])
+        pr[i, 0] = (xx - cx) * zv / fx
+        pr[i, 1] = (yy - cy) * zv / fy
+        pr[i, 2] = zv
+        e0 = (qx - cx) * zf / fx - pr[i, 0]
+        e1 = (qy - cy) * zf / fy - pr[i, 1]
+        e2 = zf - pr[i, 2]
+        direct[i] = math.sqrt(e0 * e0 + e1 * e1 + e2 * e2)
+        best = min(best, direct[i])
+        zo = max(zf, zv)
+        po[i, 0] = (qx - cx) * zo / fx
+        po[i, 1] = (qy - cy) * zo / fy
+        po[i, 2] = zo
+    lim = best + direct_tol
+    mr = np.zeros(3)
+    mo = np.zeros(3)
+    m = 0
+    for i in range(n):
+        if direct[i] <= lim:
+            m += 1
+            for j in range(3):
+                mr[j] += pr[i, j]
+                mo[j] += po[i, j]
+    p_robot = np.empty(3)
+    p_obst = np.empty(3)
+    for j in range(3):
+        mr[j] /= m
+        mo[j] /= m
+    for i in range(3):
+        p_robot[i] = pose[i, 0] * mr[0] + pose[i, 1] * mr[1] + pose[i, 2] * mr[2] + pose[i, 3]
+        p_obst[i] = pose[i, 0] * mo[0] + pose[i, 1] * mo[1] + pose[i, 2] * mo[2] + pose[i, 3]
+    return p_robot, p_obst, best

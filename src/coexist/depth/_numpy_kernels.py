@@ -253,3 +253,64 @@ def region_minima(mask: np.ndarray, ids: np.ndarray, dist: np.ndarray) -> np.nda
         for r in range(1, n + 1):
             out.append(int(np.argmin(np.where(lab == r, dist, np.inf))))
     return np.array(out, dtype=np.int64)
+
+
+def patch_point(
+    dist: np.ndarray,
+    nearest: np.ndarray,
+    origin: tuple[int, int],
+    ids: np.ndarray,
+    dv: np.ndarray,
+    df: np.ndarray,
+    y: int,
+    x: int,
+    radius: int,
+    tie_tol: float,
+    direct_tol: float,
+    k: np.ndarray,
+    pose: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The contact point of the patch of robot pixels around the seed pixel ``(y, x)``.
+
+    The patch: the pixels of the seed's link, within ``radius`` [px] of it, 8-connected to it,
+    whose distance is within ``tie_tol`` [m] of the seed's (Remark 2). Each patch pixel ``P``
+    and its nearest obstacle pixel ``O`` are back-projected (eq. 9): ``P`` at its padded depth,
+    ``O`` at its measured depth (the *direct* distance ``|O - P|``, no occlusion rule) and at
+    the depth the occlusion rule gives it, ``max(d_f, d_v)``. The pixels whose direct distance
+    is within ``direct_tol`` [m] of the patch's smallest make the point.
+
+    Args:
+        dist, nearest: (h, w) window of a distance image and of its nearest obstacle pixels
+            (flat indices into the (H, W) image), its first pixel at ``origin`` (row, col).
+        ids: (H, W) int16 link ids of the padded robot; dv: (H, W) its depth [m].
+        df: (H, W) filtered (obstacle) depth [m].
+        k: (4,) ``fx, fy, cx, cy`` [px]; pose: (4, 4) camera-to-world transform [m].
+
+    Returns:
+        ``(p_robot, p_obst, direct)``: the mean (3,) world positions of the chosen robot and
+        obstacle (occlusion-rule depth) points [m], and the smallest direct distance [m].
+    """
+    oy, ox = origin
+    h, w = dist.shape
+    a, b = max(y - radius - oy, 0), max(min(y + radius - oy + 1, h), 0)
+    c, d = max(x - radius - ox, 0), max(min(x + radius - ox + 1, w), 0)
+    sub = dist[a:b, c:d]
+    mask = sub <= dist[y - oy, x - ox] + np.float32(tie_tol)
+    mask &= ids[oy + a : oy + b, ox + c : ox + d] == ids[y, x]
+    ry, rx = patch(mask, y - oy - a, x - ox - c)
+    ys, xs = ry + oy + a, rx + ox + c
+    o = nearest[ys - oy, xs - ox]
+    fy_, fx_ = np.divmod(o, df.shape[1])
+    fx, fy, cx, cy = (float(v) for v in k)
+
+    def cam_points(u: np.ndarray, v: np.ndarray, z: np.ndarray) -> np.ndarray:
+        return np.column_stack([(u - cx) * z / fx, (v - cy) * z / fy, z])
+
+    zv = dv[ys, xs].astype(float)
+    zf = df[fy_, fx_].astype(float)
+    p_rob = cam_points(xs, ys, zv)
+    direct = np.linalg.norm(cam_points(fx_, fy_, zf) - p_rob, axis=1)
+    near = direct <= direct.min() + direct_tol
+    p_obs = cam_points(fx_[near], fy_[near], np.maximum(zf, zv)[near])
+    R, t = pose[:3, :3], pose[:3, 3]
+    return R @ p_rob[near].mean(axis=0) + t, R @ p_obs.mean(axis=0) + t, float(direct.min())

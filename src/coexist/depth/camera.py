@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -52,6 +53,13 @@ class Intrinsics:
     def matrix(self) -> np.ndarray:
         """(3, 3) camera matrix K."""
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
+
+    @cached_property
+    def pinhole(self) -> np.ndarray:
+        """(4,) read-only ``fx, fy, cx, cy`` [px], as the compiled kernels take them."""
+        a = np.array([self.fx, self.fy, self.cx, self.cy], dtype=float)
+        a.setflags(write=False)
+        return a
 
     def scaled(self, width: int, height: int) -> Intrinsics:
         """The same field of view at another resolution."""

@@ -476,41 +476,34 @@ class ContactLocalizer:
             out.append(int((y0 + jy) * w + x0 + jx))
         return out
 
-    def _tie_region(self, di: DistanceImage, y: int, x: int) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (rows, cols) of the seed's link connected to it with distance within
-        ``tie_tol`` of the seed's: a surface contact (a hand) gives a patch of near-equal
-        distances, treated as one point (Remark 2)."""
-        r = self._tie_radius_px
-        dsub, _, y0, x0 = di.window(y - r, y + r, x - r, x + r)
-        y1, x1 = y0 + dsub.shape[0], x0 + dsub.shape[1]
-        sub = dsub <= di.distance_at(y, x) + self.tie_tol
-        sub &= di.virtual.link_id[y0:y1, x0:x1] == di.virtual.link_id[y, x]
-        ys, xs = _region_kernels().patch(sub, y - y0, x - x0)
-        return ys + y0, xs + x0
-
     def _point(self, q: np.ndarray, di: DistanceImage, flat: int) -> ContactPoint:
         v = di.virtual
         cam = v.camera
-        w = v.depth.shape[1]
-        y, x = divmod(flat, w)
-        link = v.link_names[int(v.link_id[y, x])]
-        ys, xs = self._tie_region(di, y, x)
-        o = di.nearest_at(ys, xs)
-        oy, ox = np.divmod(o, w)
-        dv = v.depth[ys, xs].astype(float)
-        df = di.filtered.depth[oy, ox].astype(float)
-        p_rob = cam.back_project(xs, ys, dv)
+        y, x = divmod(flat, v.depth.shape[1])
+        k = cam.intrinsics
+        # the seed's patch (pixels of its link connected to it with distance within tie_tol of
+        # its: a surface contact, a hand, gives near-equal distances, one point: Remark 2) and
         # the patch's distances without the occlusion rule: the smallest ranks candidates of
         # equal distance (a hand beside a link is near its padded pixels at their depth, one
         # in front is not), and the pixels near it make the point (where the obstacle's
         # visible surface comes nearest, not the middle of what it hides)
-        direct = np.linalg.norm(cam.back_project(ox, oy, df) - p_rob, axis=1)
-        direct_d = direct.min()
-        near = direct <= direct_d + self.direct_tol
-        p_robot = p_rob[near].mean(axis=0)
-        # the obstacle points at the depth the occlusion rule gives them
-        p_obst = cam.back_project(ox[near], oy[near], np.maximum(df, dv)[near]).mean(axis=0)
-        position = self.renderer.surface_point(q, link, p_obst)
+        p_robot, p_obst, direct_d = _region_kernels().patch_point(
+            di.window_distance,
+            di.window_nearest,
+            di.origin,
+            v.link_id,
+            v.depth,
+            di.filtered.depth,
+            y,
+            x,
+            self._tie_radius_px,
+            self.tie_tol,
+            self.direct_tol,
+            k.pinhole,
+            cam.pose,
+        )
+        link = v.link_names[int(v.link_id[y, x])]
+        position = self.renderer.surface_point(q, link, p_obst, pose=v.link_pose(link))
         J = self.robot.contact_jacobian(q, link, position)
         return ContactPoint(
             link,

@@ -50,6 +50,8 @@ class VirtualImage:
             pixel (``y0 > y1``: none) when the backend reports it; None: unknown.
         clipped: True when only the pixels near given obstacles were drawn (see
             :meth:`VirtualRenderer.render`): the padded image is then not the whole robot.
+        link_poses: (L, 4, 4) world poses of the links of ``link_names`` at ``q`` [m], as
+            rendered; None: not kept.
     """
 
     depth: np.ndarray  # (H, W) float32 [m]
@@ -62,11 +64,21 @@ class VirtualImage:
     seconds: float = 0.0
     box: tuple[int, int, int, int] | None = None
     clipped: bool = False
+    link_poses: np.ndarray | None = None  # (L, 4, 4) [m]
 
     @property
     def mask(self) -> np.ndarray:
         """(H, W) bool: pixels covered by the padded robot."""
         return self.link_id >= 0
+
+    def link_pose(self, link: str) -> np.ndarray | None:
+        """(4, 4) world pose of ``link`` at ``q`` as rendered [m]; None when not kept."""
+        if self.link_poses is None:
+            return None
+        try:
+            return self.link_poses[self.link_names.index(link)]
+        except ValueError:
+            raise UnknownNameError("rendered link", link, self.link_names) from None
 
 
 def simplify(mesh: TriMesh, cell: float) -> TriMesh:
@@ -294,7 +306,7 @@ class VirtualRenderer:
         t0 = time.perf_counter()
         q = self.robot.check_q(q)
         args = _raster_args(camera, self.znear, self.cull)
-        _, tfs = self._transforms(q, camera)
+        poses, tfs = self._transforms(q, camera)
         p = self._padded
         found: list[tuple[int, int, int, int]] = []
         extra: dict = {}
@@ -316,6 +328,7 @@ class VirtualRenderer:
             time.perf_counter() - t0,
             found[0] if found else None,
             near is not None and self.backend.name == "numba",
+            poses,
         )
 
     def render_many(self, qs: Sequence[np.ndarray], camera: Camera) -> list[VirtualImage]:
@@ -329,24 +342,37 @@ class VirtualRenderer:
         if many is None or len(qs) < 2:
             return [self.render(q, camera, surface=False) for q in qs]
         checked = [self.robot.check_q(q) for q in qs]
-        tfs = np.stack([self._transforms(q, camera)[1] for q in checked])
+        both = [self._transforms(q, camera) for q in checked]
+        tfs = np.stack([tf for _, tf in both])
         p = self._padded
         found: list[tuple[int, int, int, int]] = []
         depth, ids = many(p.verts, p.vtf, tfs, p.faces, p.fid, *args, found=found)
         share = (time.perf_counter() - t0) / len(checked)
         return [
             VirtualImage(
-                depth[i], ids[i], None, None, camera, q.copy(), self.link_names, share, found[i]
+                depth[i],
+                ids[i],
+                None,
+                None,
+                camera,
+                q.copy(),
+                self.link_names,
+                share,
+                found[i],
+                link_poses=both[i][0],
             )
             for i, q in enumerate(checked)
         ]
 
-    def surface_point(self, q: np.ndarray, link: str, point: np.ndarray) -> np.ndarray:
+    def surface_point(
+        self, q: np.ndarray, link: str, point: np.ndarray, pose: np.ndarray | None = None
+    ) -> np.ndarray:
         """(3,) the point of ``link``'s real (unpadded, full-resolution) surface nearest to the
-        world ``point`` [m] at configuration ``q`` [rad]."""
+        world ``point`` [m] at configuration ``q`` [rad]; ``pose``: the link's (4, 4) world
+        pose at ``q`` when the caller has it (:meth:`VirtualImage.link_pose`), else computed."""
         if link not in self._surface_tris:
             raise UnknownNameError("link with geometry", link, self.link_names)
-        T = self.robot.link_pose(q, link)
+        T = self.robot.link_pose(q, link) if pose is None else pose
         local = T[:3, :3].T @ (np.asarray(point, float) - T[:3, 3])
         fast = _fast_kernels()
         if fast is not None:  # the same search and arithmetic, compiled
