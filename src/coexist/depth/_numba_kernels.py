@@ -17,9 +17,8 @@ from __future__ import annotations
 import functools
 import math
 import os
+import threading
 import types
-from collections.abc import Iterator
-from contextlib import contextmanager
 
 import numba as nb
 import numpy as np
@@ -39,15 +38,19 @@ _SCATTER = 7919
 
 
 def team_size() -> int:
-    """Threads one kernel call may use: ``COEXIST_NUMBA_THREADS`` when set, else all of
-    numba's threads (at least 1). A program that calls kernels from two threads at once (the
-    runner: vision, and localisation next to the control loop) gives each a smaller team
-    with :func:`_team` (two teams on all cores would oversubscribe them, and OpenMP teams
-    spin while they wait): a kernel never raises its thread's count."""
-    env = os.environ.get("COEXIST_NUMBA_THREADS", "").strip()
-    if env:
-        return max(1, int(env))
+    """Threads one kernel call may use: ``COEXIST_NUMBA_THREADS`` when set (read once, when
+    this module is imported), else all of numba's threads (at least 1). A program that calls
+    kernels from two threads at once (the runner: vision, and localisation next to the
+    control loop) gives each a smaller team with :func:`_team` (two teams on all cores would
+    oversubscribe them, and OpenMP teams spin while they wait): a kernel never raises its
+    thread's count."""
+    if _ENV_THREADS:
+        return max(1, int(_ENV_THREADS))
     return max(1, int(getattr(nb.config, "NUMBA_NUM_THREADS", 1)))
+
+
+# read once: os.environ costs microseconds per lookup, and every kernel call asks
+_ENV_THREADS = os.environ.get("COEXIST_NUMBA_THREADS", "").strip()
 
 
 def shared_team_size() -> int:
@@ -55,19 +58,42 @@ def shared_team_size() -> int:
     return max(1, team_size() // 2)
 
 
-@contextmanager
-def _team(size: int | None = None) -> Iterator[None]:
+class _Local(threading.local):
+    size = 0  # the thread count an enclosing _team set on this thread (0: none)
+
+
+_LOCAL = _Local()
+
+
+class _team:  # noqa: N801 (used as a function: ``with _team(n):``)
     """Run the numba calls inside on at most ``size`` threads (None: :func:`team_size`).
-    numba's thread count is per calling thread: it is lowered for this block only."""
-    old = nb.get_num_threads()
-    n = max(1, min(old, team_size() if size is None else size))
-    if n != old:
-        nb.set_num_threads(n)
-    try:
-        yield
-    finally:
+    numba's thread count is per calling thread: it is lowered for this block only. A class,
+    not a generator: it is entered around every kernel call, and nested blocks read the
+    enclosing one's count instead of asking numba again (a few microseconds each)."""
+
+    __slots__ = ("_n", "_old", "_outer", "_size")
+
+    def __init__(self, size: int | None = None) -> None:
+        self._size = size
+
+    def __enter__(self) -> None:
+        self._outer = _LOCAL.size
+        old = _threads()
+        n = max(1, min(old, team_size() if self._size is None else self._size))
+        self._old, self._n = old, n
         if n != old:
-            nb.set_num_threads(old)
+            nb.set_num_threads(n)
+        _LOCAL.size = n
+
+    def __exit__(self, *exc: object) -> None:
+        if self._n != self._old:
+            nb.set_num_threads(self._old)
+        _LOCAL.size = self._outer
+
+
+def _threads() -> int:
+    """numba's thread count on this thread (the enclosing :class:`_team`'s, known)."""
+    return _LOCAL.size or nb.get_num_threads()
 
 
 def _jit(parallel: bool = False, inline: bool = False):  # type: ignore[no-untyped-def]
@@ -99,7 +125,7 @@ class _Parallel:
         functools.update_wrapper(self, fn)
 
     def __call__(self, *args):  # type: ignore[no-untyped-def]
-        if nb.get_num_threads() == 1:
+        if _threads() == 1:
             return self.serial(*args)
         return self.parallel(*args)
 
@@ -358,7 +384,7 @@ def render(
         depth = np.empty((height, width), np.float32)
         ids = np.empty((height, width), np.int16)
         clip = _near_clip(proj, near, fx, fy, height, width, znear)
-        nbands = max(1, min(height, 4 * nb.get_num_threads()))
+        nbands = max(1, min(height, 4 * _threads()))
         _rasterize(
             proj,
             faces,
@@ -451,7 +477,7 @@ def render_many(
             extent,
         )
     if found is not None:
-        found.extend((int(e[0]), int(e[1]), int(e[2]), int(e[3])) for e in extent)
+        found.extend((e[0], e[1], e[2], e[3]) for e in extent.tolist())
     return depth, ids
 
 
@@ -584,7 +610,8 @@ def robot_filter(
         _label(dr, dv, ds, bg, tol, df, labels, rows, rb)
         _open_and_relabel(df, open_radius, max_depth, labels, rows, box)
     if found is not None:
-        found.append((int(box[0]), int(box[1]), int(box[2]), int(box[3])))
+        y0, y1, x0, x1 = box.tolist()
+        found.append((y0, y1, x0, x1))
     if valid is not None:
         valid.append(int(rows[2].sum()))
     return df, labels
@@ -734,13 +761,7 @@ def distances(
         b = np.array([y0, y1, x0, x1], np.int64)
         _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, b, S, dist, arg, rx, rb)
     if found is not None:
-        rows = np.nonzero(rx[:, 1] >= rx[:, 0])[0]
-        if len(rows):
-            found.append(
-                (int(rows[0]), int(rows[-1]), int(rx[rows, 0].min()), int(rx[rows, 1].max()))
-            )
-        else:
-            found.append((h, -1, w, -1))
+        found.append(_spans_box(rx, w))
     if origin is not None:
         origin.append((int(rb[0]), int(rb[2])))
         return dist, arg
@@ -749,6 +770,21 @@ def distances(
     full_d[rb[0] : rb[1] + 1, rb[2] : rb[3] + 1] = dist
     full_a[rb[0] : rb[1] + 1, rb[2] : rb[3] + 1] = arg
     return full_d, full_a
+
+
+@_jit()
+def _spans_box(rx, w):  # type: ignore[no-untyped-def]
+    """``(y0, y1, x0, x1)`` bounding the column spans ``rx[y] = (first, last)`` of the rows
+    that have one (last >= first); ``(h, -1, w, -1)`` when none."""
+    h = rx.shape[0]
+    y0, y1, x0, x1 = h, -1, w, -1
+    for y in range(h):
+        if rx[y, 1] >= rx[y, 0]:
+            y0 = min(y0, y)
+            y1 = y
+            x0 = min(x0, rx[y, 0])
+            x1 = max(x1, rx[y, 1])
+    return y0, y1, x0, x1
 
 
 @_jit()

@@ -301,11 +301,7 @@ class ContactLocalizer:
             else:
                 qi = q
             qi = self.robot.check_q(qi)
-            if (
-                self.backend.render_many is not None
-                and not self.label_surface
-                and not np.array_equal(qi, q)
-            ):
+            if self.backend.render_many is not None and not self.label_surface and (qi != q).any():
                 # the robot at the frame's and at the current configuration in one call (numba:
                 # one thread each)
                 v_frame, v_now = self.renderer.render_many([qi, q], frame.camera)
