@@ -406,6 +406,16 @@ def render(
     return depth, ids
 
 
+@_jit()
+def _zmin(proj, znear):  # type: ignore[no-untyped-def]
+    """The smallest vertex depth at or beyond ``znear`` [m] (inf: none)."""
+    z = np.inf
+    for i in range(proj.shape[0]):
+        if proj[i, 2] >= znear:
+            z = min(z, proj[i, 2])
+    return z
+
+
 def _near_clip(
     proj: np.ndarray,
     near: tuple[tuple[int, int, int, int], float] | None,
@@ -422,8 +432,7 @@ def _near_clip(
     (y0, y1, x0, x1), rho = near
     if y0 > y1 or x0 > x1:
         return np.array([height, -1, width, -1], np.int64)  # no obstacle: nothing to draw
-    z = proj[:, 2]
-    zmin = float(z[z >= znear].min()) if np.any(z >= znear) else np.inf
+    zmin = _zmin(proj, znear)
     # the widest window a robot pixel can have (the distance kernel's _half at zmin), + 1 px
     hx, hy = _half(zmin, fx, rho, width) + 1, _half(zmin, fy, rho, height) + 1
     return np.array(

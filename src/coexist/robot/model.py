@@ -181,7 +181,7 @@ class RobotModel:
         if ids is None:  # the renderer asks for the same links twice per frame: look up once
             ids = self._poses_ids[links] = [self.frame_id(name) for name in links]
         self._fk(q)
-        oMf = self.data.oMf
+        oMf = self.data.oMf.tolist()  # one conversion of the vector (indexing it is slower)
         return np.array([oMf[i].homogeneous for i in ids])
 
     def ee_position(self, q: np.ndarray) -> np.ndarray:
