@@ -383,6 +383,9 @@ def test_bad_input_gives_clear_errors_or_no_contact(scene: Scene) -> None:
     for bad_tol in (-0.01, float("nan")):
         with pytest.raises(InputError, match="direct_tol"):
             ContactLocalizer(w.robot, direct_tol=bad_tol)
+    for bad_tol in (-0.01, float("nan"), float("inf")):
+        with pytest.raises(InputError, match="tie_tol"):
+            ContactLocalizer(w.robot, tie_tol=bad_tol)
     k = scene.cam.intrinsics
     # all-invalid frames: no contact point, said so
     for bad in (np.zeros(k.shape, np.float32), np.full(k.shape, np.nan, np.float32)):

@@ -196,6 +196,9 @@ class ContactLocalizer:
         self.rho = float(rho)
         self.d_th = float(d_th)
         self.fuse_radius = float(fuse_radius)
+        if not 0 <= tie_tol < float("inf"):  # an infinite one would take in pixels that
+            # have no obstacle in their window (no nearest pixel to back-project)
+            raise InputError(f"tie_tol must be a finite length >= 0 [m], got {tie_tol}")
         self.tie_tol = float(tie_tol)
         if not direct_tol >= 0:
             raise InputError(f"direct_tol must be a length >= 0 [m], got {direct_tol}")
