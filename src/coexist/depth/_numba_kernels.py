@@ -670,6 +670,22 @@ def _half(d, f, rho, limit):  # type: ignore[no-untyped-def]
     return min(int(math.ceil(rho * f / den)), limit)
 
 
+#: relative margin of the pruning bounds of _distances over their rounding (a few ulps)
+_PRUNE_EPS = 1e-9
+
+
+@_jit(inline=True)
+def _sq_dist(o, xx, yy, d, px, py, cx, cy, ifx, ify):  # type: ignore[no-untyped-def]
+    """Squared depth-space distance from the robot point ``(px, py) = ((x - cx) d, (y - cy) d)``
+    at depth ``d`` to obstacle pixel ``(xx, yy)`` of depth ``o`` (the occlusion rule applied)."""
+    dfc = max(float(o), d)
+    vx = ((xx - cx) * dfc - px) * ifx
+    vy = ((yy - cy) * dfc - py) * ify
+    vz = dfc - d
+    # squared (the root is monotone: the same nearest pixel), rooted once
+    return vx * vx + vy * vy + vz * vz
+
+
 @_Parallel
 def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, dist, arg, rx, rb):  # type: ignore[no-untyped-def]
     # the reference's search, with every window clipped to the obstacles' bounding box ``box``
@@ -685,8 +701,20 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
     # products with the reciprocals instead of the reference's quotients: one rounding apart
     # (within the tolerance the kernels are tested to), and the search 10 % faster here
     ifx, ify = 1.0 / fx, 1.0 / fy
+    # every obstacle point of image row yy lies in the plane through the camera centre and that
+    # row's rays, at distance d |yy - y| / sqrt(fy^2 + (yy - cy)^2) from a robot point at depth
+    # d in row y (columns alike): no nearer. A row or column whose bound exceeds a distance
+    # already reached holds neither the nearest pixel nor a tie, and is skipped; the scan
+    # order is kept, so the results are the full search's
+    row_w = np.empty(h)
+    for yy in range(h):
+        row_w[yy] = (1.0 - _PRUNE_EPS) / (fy * fy + (yy - cy) * (yy - cy))
+    col_w = np.empty(w)
+    for xx in range(w):
+        col_w[xx] = (1.0 - _PRUNE_EPS) / (fx * fx + (xx - cx) * (xx - cx))
     for i in nb.prange(max(ny, 0)):
         y = rb[0] + (i * _SCATTER) % ny  # the robot's rows are contiguous: spread them
+        prev = -1  # the nearest obstacle pixel of the last robot pixel of this row
         for x in range(rb[2], rb[3] + 1):
             k = ids[y, x]
             if k < 0 or k >= nl or not candidate[k]:
@@ -706,25 +734,39 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
                 continue
             px = (x - cx) * d
             py = (y - cy) * d
+            # a squared distance the nearest pixel is within: to this pixel's own obstacle
+            # pixel, or to the last robot pixel's nearest one, where it lies in this window
+            bound = np.inf
+            if ya <= y <= yb and xa <= x <= xb and df[y, x] < max_depth:
+                bound = _sq_dist(df[y, x], x, y, d, px, py, cx, cy, ifx, ify)
+            if prev >= 0:
+                qy, qx = prev // w, prev % w
+                if ya <= qy <= yb and xa <= qx <= xb:
+                    bound = min(bound, _sq_dist(df[qy, qx], qx, qy, d, px, py, cx, cy, ifx, ify))
+            d2 = d * d
+            ca, cb = xa, xb
+            if bound < np.inf:
+                while ca < x and d2 * (x - ca) * (x - ca) * col_w[ca] > bound:
+                    ca += 1
+                while cb > x and d2 * (cb - x) * (cb - x) * col_w[cb] > bound:
+                    cb -= 1
             best = np.inf
             bi = -1
             for yy in range(ya, yb + 1):
                 r = yy - oy0
                 if S[r + 1, jb] - S[r, jb] - S[r + 1, ja] + S[r, ja] == 0:
                     continue  # no obstacle in this row of the window
-                for xx in range(xa, xb + 1):
+                if d2 * (yy - y) * (yy - y) * row_w[yy] > bound:
+                    continue  # too far to hold the nearest pixel
+                for xx in range(ca, cb + 1):
                     o = df[yy, xx]
                     if not o < max_depth:
                         continue
-                    dfc = max(float(o), d)
-                    vx = ((xx - cx) * dfc - px) * ifx
-                    vy = ((yy - cy) * dfc - py) * ify
-                    vz = dfc - d
-                    # squared (the root is monotone: the same nearest pixel), rooted once
-                    dd = vx * vx + vy * vy + vz * vz
+                    dd = _sq_dist(o, xx, yy, d, px, py, cx, cy, ifx, ify)
                     if dd < best:
                         best = dd
                         bi = yy * w + xx
+            prev = bi
             dist[y - rb[0], x - rb[2]] = math.sqrt(best)
             arg[y - rb[0], x - rb[2]] = bi
             rx[y, 0] = min(rx[y, 0], x)
