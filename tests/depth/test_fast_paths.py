@@ -1,6 +1,7 @@
 """The compiled shortcuts of the multi-rate step agree with the NumPy reference: distances
 clipped to the obstacles' box (same values, same nearest pixels, the box of the distances
-found), the distance-image summary, the nearest surface point, one-thread updates."""
+found), the distance-image summary, the nearest surface point, one-thread updates, the pruned
+window search, the contact patch kernel."""
 
 from __future__ import annotations
 
@@ -374,3 +375,29 @@ def test_patch_point_kernel_matches_the_reference(seed: int) -> None:
                 py, px = K.patch(mask, y - oy, x - ox)
                 p = cam.back_project(px + ox, py + oy, dv[py + oy, px + ox])
                 np.testing.assert_allclose(want[0], p.mean(axis=0), rtol=0, atol=1e-12)
+
+
+def test_pruned_search_finds_the_full_searchs_nearest_pixels() -> None:
+    # the kernel skips window rows and columns whose plane bound exceeds a distance already
+    # reached; the nearest pixels (ties included) must be the full scan's: obstacles in front
+    # of the robot (distance 0 where they hide it), beside it, and noisy ones behind
+    rng = np.random.default_rng(11)
+    dv, ids, _ = _scene(rng)
+    k = CAM.intrinsics
+    robot = np.isfinite(dv)
+    for trial in range(6):
+        df = np.full(dv.shape, 4.5, np.float32)
+        y, x = rng.integers(5, 40), rng.integers(5, 55)
+        df[y : y + 8, x : x + 6] = rng.uniform(0.6, 0.85)  # in front of the robot
+        y, x = rng.integers(0, 44), rng.integers(0, 60)
+        df[y : y + 4, x : x + 4] = rng.uniform(0.9, 1.3)
+        noise = rng.random(dv.shape) < 0.05
+        df[noise] = rng.uniform(0.7, 2.0, noise.sum()).astype(np.float32)
+        for rho in (0.05, 0.15, 0.5):
+            args = (dv, ids, np.array([True, trial % 2 == 0]), df, 4.5, k.fx, k.fy, k.cx, k.cy, rho)
+            d0, a0 = numba_kernels.distances(*args)
+            ds, as_ = _scalar_reference(*args)
+            np.testing.assert_array_equal(a0, as_)
+            np.testing.assert_allclose(d0, ds, rtol=3e-7, atol=0)
+            if rho == 0.15:
+                assert np.any(d0[robot] == 0) and np.any(d0[robot] > 0.02)
