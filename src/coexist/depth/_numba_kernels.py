@@ -1008,7 +1008,7 @@ def region_minima(mask, ids, dist):  # type: ignore[no-untyped-def]
 
 @_jit()
 def patch_point(dist, nearest, origin, ids, dv, df, y, x, radius, tie_tol, direct_tol, k, pose):  # type: ignore[no-untyped-def]
-    """:func:`coexist.depth._numpy_kernels.patch_point` in one pass: the patch by flood fill
+    """:func:`coexist.depth._numpy_kernels.patch_point` in one pass: the patch by :func:`patch`
     (pixels in raster order), the same float64 expressions per pixel. One compiled call in
     place of about forty small NumPy ones, per contact point of every localisation."""
     oy, ox = origin[0], origin[1]
@@ -1022,10 +1022,8 @@ def patch_point(dist, nearest, origin, ids, dv, df, y, x, radius, tie_tol, direc
     for i in range(sh):
         for j in range(sw):
             mask[i, j] = dist[a + i, c + j] <= thr and ids[oy + a + i, ox + c + j] == link
-    lab = np.zeros((sh, sw), np.int32)
-    queue = np.empty(sh * sw, np.int64)
-    n = _grow(mask, np.zeros((sh, sw), np.int8), lab, 1, y - oy - a, x - ox - c, queue)
-    flat = np.sort(queue[:n])
+    py, px = patch(mask, y - oy - a, x - ox - c)
+    n = py.shape[0]
     fx, fy, cx, cy = k[0], k[1], k[2], k[3]
     W = df.shape[1]
     pr = np.empty((n, 3))
@@ -1033,8 +1031,8 @@ def patch_point(dist, nearest, origin, ids, dv, df, y, x, radius, tie_tol, direc
     direct = np.empty(n)
     best = np.inf
     for i in range(n):
-        yy = flat[i] // sw + a + oy
-        xx = flat[i] % sw + c + ox
+        yy = py[i] + a + oy
+        xx = px[i] + c + ox
         o = nearest[yy - oy, xx - ox]
         qy, qx = o // W, o % W
         zv = np.float64(dv[yy, xx])
