@@ -706,12 +706,15 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
     # d in row y (columns alike): no nearer. A row or column whose bound exceeds a distance
     # already reached holds neither the nearest pixel nor a tie, and is skipped; the scan
     # order is kept, so the results are the full search's
-    row_w = np.empty(h)
-    for yy in range(h):
-        row_w[yy] = (1.0 - _PRUNE_EPS) / (fy * fy + (yy - cy) * (yy - cy))
-    col_w = np.empty(w)
-    for xx in range(w):
-        col_w[xx] = (1.0 - _PRUNE_EPS) / (fx * fx + (xx - cx) * (xx - cx))
+    # (the windows lie in the obstacles' box: its rows and columns only, from its corner)
+    row_w = np.empty(max(oy1 - oy0 + 1, 0))
+    for j in range(row_w.shape[0]):
+        yy = oy0 + j
+        row_w[j] = (1.0 - _PRUNE_EPS) / (fy * fy + (yy - cy) * (yy - cy))
+    col_w = np.empty(max(ox1 - ox0 + 1, 0))
+    for j in range(col_w.shape[0]):
+        xx = ox0 + j
+        col_w[j] = (1.0 - _PRUNE_EPS) / (fx * fx + (xx - cx) * (xx - cx))
     for i in nb.prange(max(ny, 0)):
         y = rb[0] + (i * _SCATTER) % ny  # the robot's rows are contiguous: spread them
         prev = -1  # the nearest obstacle pixel of the last robot pixel of this row
@@ -746,9 +749,9 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
             d2 = d * d
             ca, cb = xa, xb
             if bound < np.inf:
-                while ca < x and d2 * (x - ca) * (x - ca) * col_w[ca] > bound:
+                while ca < x and d2 * (x - ca) * (x - ca) * col_w[ca - ox0] > bound:
                     ca += 1
-                while cb > x and d2 * (cb - x) * (cb - x) * col_w[cb] > bound:
+                while cb > x and d2 * (cb - x) * (cb - x) * col_w[cb - ox0] > bound:
                     cb -= 1
             best = np.inf
             bi = -1
@@ -756,7 +759,7 @@ def _distances(dv, ids, candidate, df, max_depth, fx, fy, cx, cy, rho, box, S, d
                 r = yy - oy0
                 if S[r + 1, jb] - S[r, jb] - S[r + 1, ja] + S[r, ja] == 0:
                     continue  # no obstacle in this row of the window
-                if d2 * (yy - y) * (yy - y) * row_w[yy] > bound:
+                if d2 * (yy - y) * (yy - y) * row_w[r] > bound:
                     continue  # too far to hold the nearest pixel
                 for xx in range(ca, cb + 1):
                     o = df[yy, xx]
