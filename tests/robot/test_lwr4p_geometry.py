@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from coexist.robot import lwr4p_geometry as G
 from coexist.robot import mesh as M
 from coexist.robot.lwr4p_geometry import link_meshes
 
@@ -49,6 +50,31 @@ def test_links_meet_at_the_joints(meshes: dict[int, M.TriMesh]) -> None:
 def test_meshes_are_fresh_copies() -> None:
     link_meshes()[1].vertices[:] = 0.0
     assert np.ptp(link_meshes()[1].vertices) > 0.1
+
+
+def test_shipped_meshes_are_the_generated_ones() -> None:
+    # the package ships the meshes to save the 3 s of generating them per process; a change to
+    # their code must come with the file regenerated, or they are generated afresh
+    shipped = G._load(G.SHIPPED)
+    assert shipped is not None, (
+        f"{G.SHIPPED} is missing or stale: run `python -m coexist.robot.lwr4p_geometry`"
+    )
+    fresh = G._generate()
+    assert len(shipped) == len(fresh) == 8
+    for i, (a, b) in enumerate(zip(shipped, fresh, strict=True)):
+        assert a.vertices.dtype == b.vertices.dtype and a.faces.dtype == b.faces.dtype, i
+        assert np.array_equal(a.vertices, b.vertices) and np.array_equal(a.faces, b.faces), i
+
+
+def test_missing_or_stale_mesh_files_are_not_used(tmp_path: Path) -> None:
+    assert G._load(tmp_path / "none.npz") is None
+    path = G.write(tmp_path / "meshes.npz")
+    assert G._load(path) is not None
+    with np.load(path) as z:
+        arrays = {k: z[k] for k in z.files}
+    arrays["source_digest"] = np.array("0" * 64)  # as if written by other code
+    np.savez(path, **arrays)
+    assert G._load(path) is None
 
 
 def _real_placements() -> dict[int, tuple[Path, np.ndarray]]:
