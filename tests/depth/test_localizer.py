@@ -199,8 +199,8 @@ def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
     # distance 0 and the touched one is ranked second. Placement seeds 0-5 (600 hands): 94.3 %,
     # and 95.5 % with a 2 cm padding. Tie-breaks by the obstacle pixels' 3D distance to each
     # link's real mesh (nearest, 5th percentile, mean of the nearest 5 or 10, count within 3.5
-    # or 4 cm, or from their centroid) did no better than the direct distance on seeds 0-3
-    # (93.0-95.0 % against 94.75 %)
+    # or 4 cm) did no better than the direct distance on seeds 0-3 (93.0-95.0 % against
+    # 94.75 %), from their centroid worse (seed 0: 84-86 % against 93 %)
     errors, right = _results(scene)
     assert np.median(errors) <= 0.02
     assert np.percentile(errors, 95) <= 0.04
