@@ -141,6 +141,68 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fit_camera(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from coexist.depth.camera import Camera, check_rigid
+    from coexist.depth.camera_pose_fit import fit_camera_pose, load_pose_views
+    from coexist.robot import load_robot
+
+    robot = load_robot(args.robot)
+    frames = args.frames.split(",") if args.frames else None
+    views = load_pose_views(args.folder, robot.n, frames, args.kind, args.intrinsics)
+    path = Path(args.pose)
+    if not path.is_file():
+        raise CoexistError(f"no initial pose file {path} (a 4 x 4 text matrix)")
+    pose = check_rigid(np.loadtxt(path), f"initial pose in {path}")
+    if args.camera_from_base:
+        pose = np.linalg.inv(pose)
+    fit = fit_camera_pose(
+        robot,
+        views.observations,
+        views.qs,
+        Camera(views.intrinsics, pose, "camera"),
+        depth_tol=args.depth_tol,
+    )
+    dist, angle = fit.shift_from(pose)
+    print(
+        f"{args.folder}: {len(views.names)} views, robot {robot.name}; cost "
+        f"{fit.initial_cost:.4f} -> {fit.cost:.4f} in {fit.evaluations} evaluations, "
+        f"{fit.seconds:.1f} s; moved {dist * 100:.2f} cm, {np.degrees(angle):.2f} deg"
+    )
+    print(f"{'view':>12s} {'cost':>7s} {'IoU':>6s} {'depth RMS [mm]':>15s}")
+    for i, name in enumerate(views.names):
+        print(
+            f"{name:>12s} {fit.view_costs[i]:7.4f} {fit.iou[i]:6.3f} {fit.depth_rms[i] * 1e3:15.2f}"
+        )
+    print("camera-to-world pose (OpenCV axes) [m]:")
+    print(np.array2string(fit.pose, precision=6, suppress_small=True))
+
+    def floats(a: np.ndarray) -> list:
+        return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+
+    _write_json(
+        args.json,
+        {
+            "folder": str(args.folder),
+            "robot": robot.name,
+            "views": list(views.names),
+            "pose": fit.pose.tolist(),
+            "camera_from_base": np.linalg.inv(fit.pose).tolist(),
+            "cost": fit.cost,
+            "initial_cost": fit.initial_cost,
+            "view_costs": floats(fit.view_costs),
+            "iou": floats(fit.iou),
+            "depth_rms_m": floats(fit.depth_rms),
+            "moved_m": dist,
+            "moved_rad": angle,
+            "evaluations": fit.evaluations,
+            "seconds": fit.seconds,
+        },
+    )
+    return 0
+
+
 def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
     """The arguments every command that reads a joint log takes."""
     c.add_argument("log", help=".npz or .csv joint log")
@@ -201,6 +263,24 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--seed", type=int, help="override the scenario's seed")
     r.add_argument("--duration", type=float, help="simulate only this long [s]")
     r.set_defaults(fn=cmd_run)
+
+    f = sub.add_parser(
+        "fit-camera", help="the camera's pose from views of the robot (depth images or masks)"
+    )
+    f.add_argument("folder", help="qpos/NAME.txt with mask/NAME.png or depth/NAME.png, K.txt")
+    f.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    f.add_argument("--pose", required=True, help="initial camera-to-world pose, 4 x 4 text")
+    f.add_argument(
+        "--camera-from-base",
+        action="store_true",
+        help="the pose file holds the inverse (camera frame from robot base frame)",
+    )
+    f.add_argument("--frames", help="comma-separated names to use (default: all)")
+    f.add_argument("--kind", choices=("mask", "depth"), help="default: depth when present")
+    f.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
+    f.add_argument("--depth-tol", type=float, default=0.05, help="depth truncation [m]")
+    f.add_argument("--json", help="write the fitted pose and figures to this file")
+    f.set_defaults(fn=cmd_fit_camera)
 
     d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")
     d.add_argument("--out", default="out/demo", help="output folder")
