@@ -117,9 +117,10 @@ def test_index_or_slice_reads_the_same_entries() -> None:
     from coexist.sim.world import index_or_slice
 
     a = np.arange(20.0) * 1.5
-    for idx in ([3, 4, 5, 6], [7], [2, 4, 5], [5, 4, 3], [0, 1, 1]):
+    evenly = ([3, 4, 5, 6], [7], [1, 3, 5, 7])  # a stride is a slice too (a view)
+    for idx in (*evenly, [2, 4, 5], [5, 4, 3], [0, 1, 1], [2, 2]):
         got = index_or_slice(np.array(idx))
-        assert isinstance(got, slice) == (idx in ([3, 4, 5, 6], [7]))
+        assert isinstance(got, slice) == (idx in evenly)
         np.testing.assert_array_equal(a[got], a[np.array(idx)])
 
 

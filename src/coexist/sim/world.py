@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 
 from coexist._vec import norm
 from coexist.depth.camera import KINECT_V2, Camera, look_at
@@ -32,11 +33,16 @@ MARKER_GROUP = 4
 
 
 def index_or_slice(idx: np.ndarray) -> slice | np.ndarray:
-    """``idx`` (k,) as the equal slice when its entries are consecutive, else itself: indexing
-    MuJoCo's state with a slice reads a view, with an array gathers a copy (1 kHz loops)."""
+    """``idx`` (k,) as the equal slice when its entries are evenly spaced and increasing (e.g.
+    consecutive), else itself: indexing MuJoCo's state with a slice reads a view, with an array
+    gathers a copy (1 kHz loops)."""
     idx = np.asarray(idx)
-    if idx.ndim == 1 and len(idx) and np.array_equal(idx, np.arange(idx[0], idx[0] + len(idx))):
-        return slice(int(idx[0]), int(idx[0]) + len(idx))
+    if idx.ndim != 1 or not len(idx):
+        return idx
+    step = int(idx[1] - idx[0]) if len(idx) > 1 else 1
+    start = int(idx[0])
+    if step >= 1 and np.array_equal(idx, np.arange(start, start + step * len(idx), step)):
+        return slice(start, start + step * (len(idx) - 1) + 1, step)
     return idx
 
 
@@ -182,6 +188,24 @@ class World:
         self._dq_ref = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
         self._tau_sum = np.zeros(self.n)
+        self._buf = np.zeros(self.n)  # scratch of the 1 kHz step
+        self._v_before = np.zeros(self.n)
+        self._friction_torque = np.zeros(self.n)
+        # views of the robot's entries of MuJoCo's arrays (its joints are added first and in
+        # order, its two actuators per joint alternate, so each is a slice): the 1 kHz step
+        # reads and writes them in place, without indexing MjData at each use
+        idx = (self._qadr, self._dadr, self._pos_act, self._ff_act)
+        if not all(isinstance(i, slice) for i in idx):
+            raise SimulationError(
+                f"the robot's joints and actuators are not evenly spaced in MuJoCo's model: {idx}"
+            )
+        d = self.data
+        self._qpos = d.qpos[self._qadr]
+        self._qvel = d.qvel[self._dadr]
+        self._qfrc_actuator = d.qfrc_actuator[self._dadr]
+        self._qfrc_applied = d.qfrc_applied[self._dadr]
+        self._ctrl_pos = d.ctrl[self._pos_act]
+        self._ctrl_ff = d.ctrl[self._ff_act]
         self._tau_count = 0
         self._tau_last: np.ndarray | None = None
         self._substeps = max(1, round(self.config.fri.control_period_s / self.config.physics_dt))
@@ -228,8 +252,6 @@ class World:
         return spec
 
     def _add_robot(self, spec: mujoco.MjSpec) -> None:
-        import pinocchio as pin
-
         pm = self.robot.model
         P = self.ROBOT_PREFIX
         bodies: dict[int, mujoco.MjsBody] = {0: spec.worldbody}
@@ -390,16 +412,18 @@ class World:
         self._dq_ref[:] = dq_cmd
 
     def _update_control(self) -> None:
-        d = self.data
-        q = d.qpos[self._qadr]
-        dq = d.qvel[self._dadr]
         # gravity and Coriolis/centrifugal feedforward (the LWR's joint controller has a
-        # dynamic model too); the impedance then only corrects small errors
-        tau_ff = self.robot.nonlinear_effects(q, dq) + self.damping * self._dq_ref
+        # dynamic model too); the impedance then only corrects small errors. MuJoCo's state
+        # is finite here (step checks it), so pinocchio is called without RobotModel's checks;
+        # its result is its data's buffer, used at once
+        h = pin.nonLinearEffects(self.robot.model, self.robot.data, self._qpos, self._qvel)
+        ff = self._ctrl_ff
+        np.multiply(self.damping, self._dq_ref, out=self._buf)
+        np.add(h, self._buf, out=ff)
         if self.robot.friction is not None:
-            tau_ff += self.robot.friction.torque(dq)
-        d.ctrl[self._pos_act] = self._q_ref
-        d.ctrl[self._ff_act] = tau_ff
+            self.robot.friction.torque(self._qvel, out=self._friction_torque)
+            ff += self._friction_torque
+        np.copyto(self._ctrl_pos, self._q_ref)
 
     def add_step_callback(self, fn: Callable[[World], None]) -> None:
         """Call ``fn(world)`` before every physics step (pushers apply their forces there)."""
@@ -408,24 +432,28 @@ class World:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps, integrating the velocity reference at each one."""
         dt = self.config.physics_dt
-        d = self.data
+        m, d = self.model, self.data
+        q_ref, dq_ref, buf, v_before = self._q_ref, self._dq_ref, self._buf, self._v_before
+        q_min, q_max = self.robot.q_min, self.robot.q_max
+        friction = self.robot.friction
         for _ in range(n):
             for fn in self._callbacks:
                 fn(self)
-            self._q_ref += self._dq_ref * dt
+            np.multiply(dq_ref, dt, out=buf)
+            q_ref += buf
             # np.clip's result, without its dispatch overhead (the limits are ordered)
-            np.maximum(self._q_ref, self.robot.q_min, out=self._q_ref)
-            np.minimum(self._q_ref, self.robot.q_max, out=self._q_ref)
-            self._update_control()
-            if self.robot.friction is not None:
-                d.qfrc_applied[self._dadr] = -self.robot.friction.torque(d.qvel[self._dadr])
-            v_before = d.qvel[self._dadr].copy()
-            mujoco.mj_step(self.model, d)
+            np.maximum(q_ref, q_min, out=q_ref)
+            np.minimum(q_ref, q_max, out=q_ref)
+            self._update_control()  # (the friction torque at this velocity, too)
+            if friction is not None:
+                np.negative(self._friction_torque, out=self._qfrc_applied)
+            np.copyto(v_before, self._qvel)
+            mujoco.mj_step(m, d)
             # implicitfast integrates the impedance's damping at the new velocity: the torque
             # the joints really received over the step is qfrc_actuator - kv (v+ - v).
-            np.subtract(d.qvel[self._dadr], v_before, out=v_before)
+            np.subtract(self._qvel, v_before, out=v_before)
             np.multiply(v_before, self.damping, out=v_before)
-            np.subtract(d.qfrc_actuator[self._dadr], v_before, out=self._tau_applied)
+            np.subtract(self._qfrc_actuator, v_before, out=self._tau_applied)
             self._tau_sum += self._tau_applied
             self._tau_count += 1
         if not np.isfinite(d.qpos).all():
@@ -505,8 +533,6 @@ def _joint_axis_and_type(pm: object, jid: int) -> tuple[np.ndarray, bool]:
     Read off the joint's motion subspace (its column of the local joint Jacobian), which works
     for every 1-DoF Pinocchio joint type (RX/RY/RZ, unaligned, prismatic).
     """
-    import pinocchio as pin
-
     data = pm.createData()  # type: ignore[attr-defined]
     q = pin.neutral(pm)
     pin.computeJointJacobians(pm, data, q)
