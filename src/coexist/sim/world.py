@@ -188,7 +188,9 @@ class World:
         self._dq_ref = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
         self._tau_sum = np.zeros(self.n)
-        self._buf = np.zeros(self.n)  # scratch of the 1 kHz step
+        # dq_ref dt and kv dq_ref, which change only with the command (200 Hz, not 1 kHz)
+        self._dq_ref_dt = np.zeros(self.n)
+        self._damped_ref = np.zeros(self.n)
         self._v_before = np.zeros(self.n)
         self._friction_torque = np.zeros(self.n)
         # views of the robot's entries of MuJoCo's arrays (its joints are added first and in
@@ -372,7 +374,7 @@ class World:
         q0 = self.home_configuration() if q0 is None else self.robot.check_q(q0, "q0")
         self.data.qpos[self._qadr] = q0
         self._q_ref[:] = q0
-        self._dq_ref[:] = 0.0
+        self._set_dq_ref(0.0)
         mujoco.mj_forward(self.model, self.data)
         self._update_control()
         mujoco.mj_forward(self.model, self.data)
@@ -409,7 +411,12 @@ class World:
         dq_cmd = self.robot.check_q(dq_cmd, "dq_cmd")
         if self.config.fri.clamp_velocity:
             dq_cmd = np.clip(dq_cmd, -self.robot.dq_max, self.robot.dq_max)
-        self._dq_ref[:] = dq_cmd
+        self._set_dq_ref(dq_cmd)
+
+    def _set_dq_ref(self, dq: np.ndarray | float) -> None:
+        self._dq_ref[:] = dq
+        np.multiply(self._dq_ref, self.config.physics_dt, out=self._dq_ref_dt)
+        np.multiply(self.damping, self._dq_ref, out=self._damped_ref)
 
     def _update_control(self) -> None:
         # gravity and Coriolis/centrifugal feedforward (the LWR's joint controller has a
@@ -418,8 +425,7 @@ class World:
         # its result is its data's buffer, used at once
         h = pin.nonLinearEffects(self.robot.model, self.robot.data, self._qpos, self._qvel)
         ff = self._ctrl_ff
-        np.multiply(self.damping, self._dq_ref, out=self._buf)
-        np.add(h, self._buf, out=ff)
+        np.add(h, self._damped_ref, out=ff)
         if self.robot.friction is not None:
             self.robot.friction.torque(self._qvel, out=self._friction_torque)
             ff += self._friction_torque
@@ -431,16 +437,14 @@ class World:
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps, integrating the velocity reference at each one."""
-        dt = self.config.physics_dt
         m, d = self.model, self.data
-        q_ref, dq_ref, buf, v_before = self._q_ref, self._dq_ref, self._buf, self._v_before
+        q_ref, dq_ref_dt, v_before = self._q_ref, self._dq_ref_dt, self._v_before
         q_min, q_max = self.robot.q_min, self.robot.q_max
         friction = self.robot.friction
         for _ in range(n):
             for fn in self._callbacks:
                 fn(self)
-            np.multiply(dq_ref, dt, out=buf)
-            q_ref += buf
+            q_ref += dq_ref_dt
             # np.clip's result, without its dispatch overhead (the limits are ordered)
             np.maximum(q_ref, q_min, out=q_ref)
             np.minimum(q_ref, q_max, out=q_ref)
