@@ -12,7 +12,7 @@ import pytest
 import coexist  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from coexist.cli import main
 from coexist.depth.camera import Camera, look_at
-from coexist.depth.camera_pose_fit import _perturbed, fit_camera_pose, load_pose_views
+from coexist.depth.camera_pose_fit import fit_camera_pose, load_pose_views, perturb_pose
 from coexist.depth.frame import DepthFrame
 from coexist.errors import InputError
 from coexist.robot import load_description
@@ -44,7 +44,7 @@ class _Views:
             self.masks.append(kinect.exact_depth() < scene - 1e-3)  # where the robot is
         kinect.close()
         # a pivot at the optical centre: OFF is the error seen from the camera
-        pose = _perturbed(self.true.pose, OFF, np.zeros(3))
+        pose = perturb_pose(self.true.pose, OFF, np.zeros(3))
         self.guess = Camera(self.true.intrinsics, pose, self.true.name)
 
 

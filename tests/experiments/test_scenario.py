@@ -60,6 +60,16 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ({"cameras": [{"name": "a"}, {"name": "a"}]}, r"cameras: names must be unique"),
         ({"cameras": [{"preset": "realsense"}]}, r"cameras\[0\].preset: 'realsense' unknown"),
         (
+            {"cameras": [{"pose_error": [0.0, 0.01, 0.0]}]},
+            r"cameras\[0\].pose_error: expected 6 values, got 3",
+        ),
+        (
+            {"cameras": [{"pose_error": [0.0, float("nan"), 0.0, 0.0, 0.0, 0.0]}]},
+            r"cameras\[0\].pose_error: must be finite",
+        ),
+        ({"cameras": [{"fit_views": 0}]}, r"cameras\[0\].fit_views: must be >= 1"),
+        ({"cameras": [{"fit_pose": "yes"}]}, r"cameras\[0\].fit_pose: expected true or false"),
+        (
             {"localization": {"refine_residual_std": -0.1}},
             r"localization.refine_residual_std: must be > 0 \[Nm\]",
         ),
@@ -164,3 +174,34 @@ def test_refiner_residual_noise_comes_from_the_calibration_run():
     assert refiner_residual_std(given, std) == pytest.approx(0.3)
     per_joint = parse_scenario({"localization": {"refine_residual_std": list(std)}})
     np.testing.assert_allclose(refiner_residual_std(per_joint, None), std)
+
+
+def test_a_calibration_error_is_applied_and_the_fit_removes_it():
+    import numpy as np
+
+    from coexist.experiments.runner import (
+        believed_cameras,
+        make_cameras,
+        make_trajectory,
+        start_posture,
+    )
+    from coexist.robot import RobotModel, load_description
+
+    error = [0.0, 0.015, 0.0, 0.02, 0.0, 0.0]  # 0.86 degrees and 2 cm
+    cams = [{"name": "kinect", "eye": [2.2, 0.0, 1.6], "target": [-0.3, 0.0, 0.45]}]
+    sc = parse_scenario({"cameras": [{**cams[0], "pose_error": error}]})
+    desc = load_description(sc.robot.name)
+    q0 = start_posture(sc, RobotModel(desc), make_trajectory(sc))
+    true = make_cameras(sc)
+    known, info = believed_cameras(sc, true, desc, desc, q0)
+    assert info[0]["fitted"] is False
+    assert info[0]["error_m"] == pytest.approx(0.02) and info[0]["error_rad"] == pytest.approx(
+        0.015
+    )
+    assert not np.allclose(known[0].pose, true[0].pose, atol=1e-3)
+    fitted = parse_scenario({"cameras": [{**cams[0], "pose_error": error, "fit_pose": True}]})
+    known, info = believed_cameras(fitted, true, desc, desc, q0)
+    # measured here: 0.9 mm and 0.02 degrees from the 8 noisy views (4 views: 3.3 mm, 0.08)
+    assert info[0]["initial_error_m"] == pytest.approx(0.02)
+    assert info[0]["error_m"] < 0.002 and np.degrees(info[0]["error_rad"]) < 0.05
+    assert known[0].name == "kinect" and known[0].intrinsics == true[0].intrinsics

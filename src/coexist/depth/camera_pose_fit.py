@@ -38,7 +38,14 @@ from coexist.errors import InputError
 from coexist.robot.description import LinkGeometry, RobotDescription
 from coexist.robot.model import RobotModel
 
-__all__ = ["CameraPoseFit", "PoseViews", "fit_camera_pose", "load_pose_views"]
+__all__ = [
+    "CameraPoseFit",
+    "PoseViews",
+    "fit_camera_pose",
+    "load_pose_views",
+    "perturb_pose",
+    "pose_distance",
+]
 
 # fewer robot pixels than this in a view at a trial pose: the view costs its maximum (1)
 _MIN_PIXELS = 20
@@ -77,10 +84,16 @@ class CameraPoseFit:
 
     def shift_from(self, pose: np.ndarray) -> tuple[float, float]:
         """``(distance [m], angle [rad])`` between the fitted pose and ``pose`` (4, 4)."""
-        pose = np.asarray(pose, dtype=float)
-        dR = self.pose[:3, :3].T @ pose[:3, :3]
-        angle = float(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
-        return float(np.linalg.norm(self.pose[:3, 3] - pose[:3, 3])), angle
+        return pose_distance(self.pose, pose)
+
+
+def pose_distance(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """``(distance [m], angle [rad])`` between the origins and the orientations of two (4, 4)
+    poses."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    dR = a[:3, :3].T @ b[:3, :3]
+    angle = float(np.arccos(np.clip((np.trace(dR) - 1.0) / 2.0, -1.0, 1.0)))
+    return float(np.linalg.norm(a[:3, 3] - b[:3, 3])), angle
 
 
 class _View:
@@ -137,11 +150,16 @@ def _subsample(view: _View, f: int) -> _View:
     return _View(view.q, view.depth[f // 2 : h * f : f, f // 2 : w * f : f].copy(), None)
 
 
-def _perturbed(pose: np.ndarray, x: np.ndarray, pivot: np.ndarray) -> np.ndarray:
-    """``pose`` moved in its own frame by ``x = (w, t)``: a rotation by the rotation vector
-    ``w`` [rad] about ``pivot`` (3,) [m], then a translation by ``t`` [m]. Turning about the
-    robot rather than the optical centre keeps the two apart (a turn about the centre moves
-    the robot's image as a sideways shift does), which the simplex search needs."""
+def perturb_pose(pose: np.ndarray, x: np.ndarray, pivot: np.ndarray | None = None) -> np.ndarray:
+    """(4, 4) ``pose`` moved in its own frame by ``x = (w, t)`` (6,): a rotation by the rotation
+    vector ``w`` [rad] about ``pivot`` (3,) [m] (default the frame's origin, for a camera its
+    optical centre), then a translation by ``t`` [m]. The fit turns about the robot rather than
+    the optical centre: that keeps the two apart (a turn about the centre moves the robot's
+    image as a sideways shift does), which the simplex search needs."""
+    pivot = np.zeros(3) if pivot is None else np.asarray(pivot, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if x.shape != (6,) or not np.isfinite(x).all():
+        raise InputError(f"a pose change is 6 finite numbers (rotation vector, shift), got {x}")
     from scipy.spatial.transform import Rotation
 
     R = Rotation.from_rotvec(x[:3]).as_matrix()
@@ -285,7 +303,7 @@ def fit_camera_pose(
             lk: Intrinsics = lk,
             lviews: list[_View] = lviews,
         ) -> float:
-            return float(evaluate(_perturbed(base, x, pivot), lk, lviews)[:, 0].mean())
+            return float(evaluate(perturb_pose(base, x, pivot), lk, lviews)[:, 0].mean())
 
         scale = 0.5**j
         simplex = np.vstack([np.zeros(6), np.diag([step[0] * scale] * 3 + [step[1] * scale] * 3)])
@@ -302,7 +320,7 @@ def fit_camera_pose(
         )
         evaluations += int(res.nfev) + 1  # and the start's cost below
         if res.fun < cost(np.zeros(6)):
-            pose = _perturbed(base, res.x, pivot)
+            pose = perturb_pose(base, res.x, pivot)
     final = evaluate(pose, k, views)
     return CameraPoseFit(
         Camera(k, pose, initial.name),

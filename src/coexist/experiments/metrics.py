@@ -39,6 +39,10 @@ Keys (stable; units in the names):
   also after the first second). ``task.error_m_max_relax_all``: the same over every relax
   tick.
 - ``states``: list of ``{t, state}`` at each change of controller state.
+- ``cameras`` (written by ``coexist run``): per camera, ``name``, ``fitted``, and the error of
+  the pose the localisation used against the simulated camera's: ``initial_error_m``,
+  ``initial_error_rad`` (the scenario's ``pose_error``), ``error_m``, ``error_rad`` (after
+  ``fit_pose``'s fit, with its ``fit_iou`` and ``fit_seconds``; else the same).
 - ``timing.contact_ms_median``, ``timing.control_ms_median``: wall time per call [ms] (a
   contact point estimate with its refinement, made while a contact is detected unless
   ``[localization] when = "always"``; a controller step);

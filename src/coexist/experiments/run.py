@@ -24,6 +24,7 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     if res.refine_residual_std is not None:  # what the refiner weighed the residual with
         metrics["refine_residual_std_nm"] = res.refine_residual_std.tolist()
     metrics["snapshots"] = [{"t": round(s["t"], 3), "state": s["state"]} for s in res.snapshots]
+    metrics["cameras"] = res.cameras
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log = dict(res.log)
     log["link_names"] = np.array(res.link_names)

@@ -41,6 +41,7 @@ from coexist.control.controller_config import ControllerConfig
 from coexist.control.inverse_kinematics import position_ik
 from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoints
 from coexist.depth.camera import KINECT_V2, Camera, look_at
+from coexist.depth.frame import DepthFrame
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError, InputError
@@ -63,7 +64,7 @@ from coexist.robot.mismatch import scale_link_masses
 from coexist.sim.noise import JointNoise
 from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
 from coexist.sim.scenario import Scenario
-from coexist.sim.sensors import KinectNoise
+from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import World, WorldConfig
 
 STATE_CODES = {s: i for i, s in enumerate(ControlState)}
@@ -206,6 +207,63 @@ def make_cameras(sc: Scenario) -> list[Camera]:
     return cams
 
 
+def believed_cameras(
+    sc: Scenario,
+    cams: Sequence[Camera],
+    world_desc: RobotDescription,
+    desc: RobotDescription,
+    q0: np.ndarray,
+) -> tuple[list[Camera], list[dict[str, Any]]]:
+    """The cameras as the localisation knows them: each true camera of ``cams`` moved by its
+    ``pose_error`` (a calibration error), then, with ``fit_pose``, refined by
+    :func:`coexist.depth.camera_pose_fit.fit_camera_pose` from ``fit_views`` frames of the
+    robot shown at configurations around ``q0`` [rad] (as one calibrates a real cell: the robot
+    moved to a few postures in front of the camera, nothing else near it). Also, per camera,
+    the believed pose's error against the true one, before and after the fit."""
+    from coexist.depth.camera_pose_fit import fit_camera_pose, perturb_pose, pose_distance
+
+    out, info = [], []
+    views: dict[str, tuple[list[DepthFrame], list[np.ndarray]]] = {}
+    if any(c.fit_pose for c in sc.cameras):
+        rng = np.random.default_rng(sc.seed + 2000)
+        nominal = RobotModel(desc)
+        with World(world_desc, WorldConfig(), cameras=list(cams), q0=q0) as world:
+            for c in sc.cameras:
+                if not c.fit_pose:
+                    continue
+                noise = KinectNoise() if sc.noise.depth else KinectNoise.off()
+                kinect = SimulatedKinect(world, c.name, noise=noise, seed=sc.seed + 3000)
+                frames, qs = [], []
+                for _ in range(c.fit_views):
+                    q = np.clip(
+                        q0 + rng.uniform(-0.3, 0.3, len(q0)),
+                        nominal.q_min + 1e-3,
+                        nominal.q_max - 1e-3,
+                    )
+                    world.set_qpos(q)
+                    frames.append(kinect.capture())
+                    qs.append(q)
+                kinect.close()
+                views[c.name] = frames, qs
+    model = RobotModel(desc)
+    for c, cam in zip(sc.cameras, cams, strict=True):
+        pose = perturb_pose(cam.pose, np.array(c.pose_error, dtype=float), np.zeros(3))
+        believed = Camera(cam.intrinsics, pose, cam.name)
+        entry: dict[str, Any] = {"name": cam.name, "fitted": c.fit_pose}
+        err = pose_distance(believed.pose, cam.pose)
+        entry["initial_error_m"], entry["initial_error_rad"] = err
+        if c.name in views:
+            frames, qs = views[c.name]
+            fit = fit_camera_pose(model, frames, qs, believed)
+            believed = fit.camera
+            entry["fit_iou"] = [float(v) for v in fit.iou]
+            entry["fit_seconds"] = fit.seconds
+        entry["error_m"], entry["error_rad"] = pose_distance(believed.pose, cam.pose)
+        out.append(believed)
+        info.append(entry)
+    return out, info
+
+
 def make_pushers(sc: Scenario, model: RobotModel) -> list[LinkPusher]:
     pushers = []
     for i, p in enumerate(sc.pushers):
@@ -294,6 +352,9 @@ class RunResult:
     refine_residual_std: np.ndarray | None = None
     #: wall time of the kernels' warm-up before the timed loop [s]
     warm_up_s: float = 0.0
+    #: per camera: the localisation's pose error against the true one, before and after the
+    #: fit (``believed_cameras``)
+    cameras: list[dict[str, Any]] = field(default_factory=list)
 
 
 def calibrate_thresholds(
@@ -441,7 +502,9 @@ def _run_scenario(
     q0 = start_posture(sc, nominal, traj)
     thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0)
 
-    cams = make_cameras(sc)
+    cams = make_cameras(sc)  # the true cameras (the world's)
+    # the cameras as the localisation knows them: with the scenario's calibration error, fitted
+    known, camera_info = believed_cameras(sc, cams, world_desc, desc, q0)
     pushers = make_pushers(sc, nominal)
 
     def build(spec: Any) -> None:
@@ -472,7 +535,7 @@ def _run_scenario(
             world.model,
             desc,
             world.robot.base_pose,
-            cams,
+            known,
             rates.pop(),
             knoise,
             sc.seed,
@@ -511,7 +574,7 @@ def _run_scenario(
         switch_test = make_switch_test(sc)
         # every compiled kernel built before the timed loop, as a real-time loop needs (the
         # first build after installing takes tens of seconds); no state is kept
-        warm_up_s = sum(vision.warm_up_seconds) + localizer.warm_up(q0, cams)
+        warm_up_s = sum(vision.warm_up_seconds) + localizer.warm_up(q0, known)
         if refiner is not None:
             warm_up_s += refiner.warm_up(q0)
         worker = ContactWorker(localizer, threaded=lc.threaded)
@@ -727,6 +790,7 @@ def _run_scenario(
             model.link_names,
             None if refiner is None else np.array(refiner.residual_std_nm),
             warm_up_s,
+            camera_info,
         )
     finally:
         if worker is not None:

@@ -135,6 +135,11 @@ class CameraConfig:
     width: int | None = None  # override the preset's resolution [px]
     height: int | None = None
     rate_hz: float = 30.0
+    # calibration error: the pose the localisation believes is the true one moved by this,
+    # a rotation vector [rad] about the optical centre then a shift [m], in the camera frame
+    pose_error: tuple[float, float, float, float, float, float] = (0.0,) * 6
+    fit_pose: bool = False  # refine the believed pose from views of the robot before the run
+    fit_views: int = 8  # configurations the robot is shown in for the fit
 
 
 @dataclass(frozen=True)
@@ -315,6 +320,10 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}]: give both width and height, or neither")
         if not c.rate_hz > 0:
             raise ConfigError(f"cameras[{i}].rate_hz: must be > 0, got {c.rate_hz}")
+        if not all(math.isfinite(v) for v in c.pose_error):
+            raise ConfigError(f"cameras[{i}].pose_error: must be finite, got {c.pose_error}")
+        if c.fit_views < 1:
+            raise ConfigError(f"cameras[{i}].fit_views: must be >= 1, got {c.fit_views}")
     if not 0 <= sc.mass_spread < 0.5:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
     if sc.observer.force_prior not in FORCE_PRIORS:
