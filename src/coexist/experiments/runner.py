@@ -247,8 +247,10 @@ def believed_cameras(
                 views[c.name] = frames, qs
     model = RobotModel(desc)
     for c, cam in zip(sc.cameras, cams, strict=True):
-        pose = perturb_pose(cam.pose, np.array(c.pose_error, dtype=float), np.zeros(3))
-        believed = Camera(cam.intrinsics, pose, cam.name)
+        believed = cam  # (no error: the very pose, not one re-orthonormalised)
+        if any(c.pose_error):
+            pose = perturb_pose(cam.pose, np.array(c.pose_error, dtype=float))
+            believed = Camera(cam.intrinsics, pose, cam.name)
         entry: dict[str, Any] = {"name": cam.name, "fitted": c.fit_pose}
         err = pose_distance(believed.pose, cam.pose)
         entry["initial_error_m"], entry["initial_error_rad"] = err
