@@ -256,3 +256,13 @@ def test_sensor_benchmarks_are_registered() -> None:
     }
     assert names["sensor.noise_ms"].reference == "sensor.noise_numpy_ms"
     assert all(np.all(f.samples > 0) for f in figures) and machine["cores"]
+
+
+def test_world_benchmarks_are_registered() -> None:
+    from coexist import bench
+
+    figures, _ = bench.run(["world"])
+    names = {f.name: f for f in figures}
+    assert set(names) == {"world.step_us", "world.mj_step_us"}
+    assert names["world.step_us"].reference == "world.mj_step_us"
+    assert all(np.all(f.samples > 0) for f in figures)

@@ -1,8 +1,10 @@
-"""Benchmarks of the simulated depth sensor (registered with :mod:`coexist.bench`).
+"""Benchmarks of the simulation (registered with :mod:`coexist.bench`).
 
-One frame of the LWR4+ world from the default Kinect V2 (512x424): MuJoCo's depth render with
-the static scene rendered once (against the whole scene each frame), and the Kinect noise
-(numba, drawing its numbers in the kernel, against the NumPy reference with its arrays).
+``sensor``: one frame of the LWR4+ world from the default Kinect V2 (512x424): MuJoCo's depth
+render with the static scene rendered once (against the whole scene each frame), and the Kinect
+noise (numba, drawing its numbers in the kernel, against the NumPy reference with its arrays).
+``world``: one 1 kHz physics step of the LWR4+ world (FRI emulation and torque bookkeeping
+around MuJoCo's step), against ``mj_step`` alone.
 """
 
 from __future__ import annotations
@@ -71,3 +73,28 @@ def bench_sensor() -> list[Figure]:
         )
     )
     return figures
+
+
+@register("world")
+def bench_world() -> list[Figure]:
+    import mujoco
+
+    from coexist.robot import load_description
+    from coexist.sim.world import World
+
+    with World(load_description("lwr4p"), q0=_Q) as world:
+        world.command_velocity(np.full(world.n, 0.05))  # the arm moving, as in a run
+        steps = time_call(lambda: world.step(5), "us", 300, 1) / 5.0
+        m, d = world.model, world.data
+        alone = time_call(lambda: mujoco.mj_step(m, d), "us", 300, 5)
+    return [
+        Figure(
+            "world.step_us",
+            "us",
+            steps,
+            reference="world.mj_step_us",
+            note="World.step per 1 kHz physics step (5 per control period): the velocity "
+            "reference, the dynamics feedforward, mj_step and the measured torque",
+        ),
+        Figure("world.mj_step_us", "us", alone, note="mujoco.mj_step alone, same world"),
+    ]
