@@ -68,6 +68,11 @@ def test_builtin_paper_scenario_has_the_papers_events():
             r"cameras\[0\].pose_error: must be finite",
         ),
         ({"cameras": [{"fit_views": 0}]}, r"cameras\[0\].fit_views: must be >= 1"),
+        ({"cameras": [{"pose": [[1, 0, 0], [0, 1, 0]]}]}, r"cameras\[0\].pose: expected 4 rows"),
+        (
+            {"cameras": [{"pose": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}]},
+            r"cameras\[0\].pose is not a rigid transform",
+        ),
         ({"cameras": [{"fit_pose": "yes"}]}, r"cameras\[0\].fit_pose: expected true or false"),
         (
             {"localization": {"refine_residual_std": -0.1}},
@@ -205,3 +210,18 @@ def test_a_calibration_error_is_applied_and_the_fit_removes_it():
     assert info[0]["initial_error_m"] == pytest.approx(0.02)
     assert info[0]["error_m"] < 0.002 and np.degrees(info[0]["error_rad"]) < 0.05
     assert known[0].name == "kinect" and known[0].intrinsics == true[0].intrinsics
+
+
+def test_a_camera_pose_given_as_a_matrix():
+    import numpy as np
+
+    from coexist.depth.camera import look_at
+    from coexist.experiments.runner import make_cameras
+
+    T = look_at([1.5, 1.0, 1.2], [0.0, 0.0, 0.5])
+    sc = parse_scenario({"cameras": [{"name": "c", "pose": T.tolist()}]})
+    np.testing.assert_array_equal(make_cameras(sc)[0].pose, T)
+    by_eye = parse_scenario(
+        {"cameras": [{"name": "c", "eye": [1.5, 1.0, 1.2], "target": [0, 0, 0.5]}]}
+    )
+    np.testing.assert_allclose(make_cameras(by_eye)[0].pose, T)

@@ -132,6 +132,9 @@ class CameraConfig:
     preset: str = "kinect_v2"
     eye: tuple[float, float, float] = (2.2, 0.0, 0.9)  # position [m]
     target: tuple[float, float, float] = (-0.2, 0.0, 0.55)  # point looked at [m]
+    # the camera-to-world pose (4 rows of 4, OpenCV axes [m]), e.g. from `coexist fit-camera`;
+    # when given, eye and target are not used
+    pose: tuple[tuple[float, ...], ...] | None = None
     width: int | None = None  # override the preset's resolution [px]
     height: int | None = None
     rate_hz: float = 30.0
@@ -320,6 +323,18 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}]: give both width and height, or neither")
         if not c.rate_hz > 0:
             raise ConfigError(f"cameras[{i}].rate_hz: must be > 0, got {c.rate_hz}")
+        if c.pose is not None:
+            import numpy as np
+
+            from coexist.depth.camera import check_rigid
+            from coexist.errors import InputError
+
+            if len(c.pose) != 4 or any(len(row) != 4 for row in c.pose):
+                raise ConfigError(f"cameras[{i}].pose: expected 4 rows of 4 numbers")
+            try:
+                check_rigid(np.array(c.pose, dtype=float), f"cameras[{i}].pose")
+            except InputError as exc:
+                raise ConfigError(str(exc)) from exc
         if not all(math.isfinite(v) for v in c.pose_error):
             raise ConfigError(f"cameras[{i}].pose_error: must be finite, got {c.pose_error}")
         if c.fit_views < 1:
