@@ -225,9 +225,10 @@ def believed_cameras(
 
     out, info = [], []
     views: dict[str, tuple[list[DepthFrame], list[np.ndarray]]] = {}
+    # the robot where the run's world puts it (the fit renders the nominal model there)
+    model = RobotModel(desc, base_pose=WorldConfig().base_pose())
     if any(c.fit_pose for c in sc.cameras):
         rng = np.random.default_rng(sc.seed + 2000)
-        nominal = RobotModel(desc)
         with World(world_desc, WorldConfig(), cameras=list(cams), q0=q0) as world:
             for c in sc.cameras:
                 if not c.fit_pose:
@@ -238,15 +239,14 @@ def believed_cameras(
                 for _ in range(c.fit_views):
                     q = np.clip(
                         q0 + rng.uniform(-0.3, 0.3, len(q0)),
-                        nominal.q_min + 1e-3,
-                        nominal.q_max - 1e-3,
+                        model.q_min + 1e-3,
+                        model.q_max - 1e-3,
                     )
                     world.set_qpos(q)
                     frames.append(kinect.capture())
                     qs.append(q)
                 kinect.close()
                 views[c.name] = frames, qs
-    model = RobotModel(desc)
     for c, cam in zip(sc.cameras, cams, strict=True):
         believed = cam  # (no error: the very pose, not one re-orthonormalised)
         if any(c.pose_error):
