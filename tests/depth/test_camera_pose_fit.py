@@ -184,3 +184,23 @@ def test_load_pose_views_errors(tmp_path: Path) -> None:
         load_pose_views(tmp_path, 7)
     views = load_pose_views(tmp_path, 5)
     assert views.intrinsics.shape == (4, 6) and views.observations[0].dtype == np.bool_
+
+
+def test_perturb_pose_turns_about_the_pivot() -> None:
+    from coexist.depth.camera_pose_fit import pose_distance
+
+    pose = look_at([2.0, 0.5, 1.0], [0.0, 0.0, 0.5])
+    pivot = np.array([0.1, -0.05, 2.0])  # a point 2 m in front of the camera, camera frame
+    moved = perturb_pose(pose, np.array([0.02, -0.03, 0.01, 0.0, 0.0, 0.0]), pivot)
+    # the pivot's world point stays where it was; the camera itself moves and turns
+    world = pose[:3, :3] @ pivot + pose[:3, 3]
+    np.testing.assert_allclose(moved[:3, :3] @ pivot + moved[:3, 3], world, atol=1e-12)
+    dist, angle = pose_distance(moved, pose)
+    assert angle == pytest.approx(np.linalg.norm([0.02, -0.03, 0.01]), rel=1e-9)
+    assert dist > 0.05  # a turn about a point 2 m away moves the optical centre
+    shifted = perturb_pose(pose, np.array([0.0, 0.0, 0.0, 0.01, 0.0, 0.0]))
+    np.testing.assert_allclose(shifted[:3, 3], pose[:3, 3] + 0.01 * pose[:3, 0], atol=1e-12)
+    with pytest.raises(InputError, match="6 finite numbers"):
+        perturb_pose(pose, np.zeros(5))
+    with pytest.raises(InputError, match=r"\(4, 4\)"):
+        perturb_pose(pose[:3], np.zeros(6))

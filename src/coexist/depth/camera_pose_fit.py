@@ -156,6 +156,9 @@ def perturb_pose(pose: np.ndarray, x: np.ndarray, pivot: np.ndarray | None = Non
     optical centre), then a translation by ``t`` [m]. The fit turns about the robot rather than
     the optical centre: that keeps the two apart (a turn about the centre moves the robot's
     image as a sideways shift does), which the simplex search needs."""
+    pose = np.asarray(pose, dtype=float)
+    if pose.shape != (4, 4):
+        raise InputError(f"pose must be a (4, 4) transform, got shape {pose.shape}")
     pivot = np.zeros(3) if pivot is None else np.asarray(pivot, dtype=float)
     x = np.asarray(x, dtype=float)
     if x.shape != (6,) or not np.isfinite(x).all():
