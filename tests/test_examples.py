@@ -46,3 +46,11 @@ def test_detect_contacts_in_a_real_log() -> None:
     assert out.returncode == 0, out.stderr
     assert "thresholds [Nm]:" in out.stdout
     assert "m2.npz: 0 contact event(s)" in out.stdout  # contact-free motion: no false alarm
+
+
+def test_fit_a_camera_pose_recovers_the_true_pose() -> None:
+    result, true, rough = _module("fit_a_camera_pose").fit()
+    d, a = result.shift_from(true.pose)
+    d0, _ = result.shift_from(rough.pose)
+    assert d0 > 0.02  # it moved from the rough pose ...
+    assert d < 0.003 and np.degrees(a) < 0.1  # ... to the true one [m], [deg]
