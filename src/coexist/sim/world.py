@@ -185,10 +185,10 @@ class World:
             np.array([m.actuator(f"ff/{j}").id for j in self.robot.joint_names])
         )
         self._q_ref = np.zeros(self.n)
-        self._dq_ref = np.zeros(self.n)
         self._tau_applied = np.zeros(self.n)
         self._tau_sum = np.zeros(self.n)
-        # dq_ref dt and kv dq_ref, which change only with the command (200 Hz, not 1 kHz)
+        # the velocity reference as the 1 kHz step uses it, dq_ref dt and kv dq_ref: they change
+        # only with the command (200 Hz, not 1 kHz)
         self._dq_ref_dt = np.zeros(self.n)
         self._damped_ref = np.zeros(self.n)
         self._v_before = np.zeros(self.n)
@@ -414,9 +414,8 @@ class World:
         self._set_dq_ref(dq_cmd)
 
     def _set_dq_ref(self, dq: np.ndarray | float) -> None:
-        self._dq_ref[:] = dq
-        np.multiply(self._dq_ref, self.config.physics_dt, out=self._dq_ref_dt)
-        np.multiply(self.damping, self._dq_ref, out=self._damped_ref)
+        np.multiply(dq, self.config.physics_dt, out=self._dq_ref_dt)
+        np.multiply(self.damping, dq, out=self._damped_ref)
 
     def _update_control(self) -> None:
         # gravity and Coriolis/centrifugal feedforward (the LWR's joint controller has a
