@@ -208,6 +208,11 @@ def make_cameras(sc: Scenario) -> list[Camera]:
     return cams
 
 
+def kinect_noise(sc: Scenario) -> KinectNoise:
+    """The depth cameras' noise model of ``sc`` (``[noise] depth``: the Kinect's, else none)."""
+    return KinectNoise() if sc.noise.depth else KinectNoise.off()
+
+
 def believed_cameras(
     sc: Scenario,
     cams: Sequence[Camera],
@@ -229,11 +234,11 @@ def believed_cameras(
     model = RobotModel(desc, base_pose=WorldConfig().base_pose())
     if any(c.fit_pose for c in sc.cameras):
         rng = np.random.default_rng(sc.seed + 2000)
+        noise = kinect_noise(sc)
         with World(world_desc, WorldConfig(), cameras=list(cams), q0=q0) as world:
             for c in sc.cameras:
                 if not c.fit_pose:
                     continue
-                noise = KinectNoise() if sc.noise.depth else KinectNoise.off()
                 kinect = SimulatedKinect(world, c.name, noise=noise, seed=sc.seed + 3000)
                 frames, qs = [], []
                 for _ in range(c.fit_views):
@@ -522,7 +527,7 @@ def _run_scenario(
         model = RobotModel(desc, base_pose=world.robot.base_pose)
         dt = world.config.fri.control_period_s
         history = JointHistory(model.n, capacity=64)
-        knoise = KinectNoise() if sc.noise.depth else KinectNoise.off()
+        knoise = kinect_noise(sc)
         lc = sc.localization
         rates = {c.rate_hz for c in sc.cameras}
         if len(rates) != 1:
