@@ -176,12 +176,11 @@ def perturb_pose(pose: np.ndarray, x: np.ndarray, pivot: np.ndarray | None = Non
     return out
 
 
-def _robot_centre(renderer: VirtualRenderer, views: list[_View], camera: Camera) -> np.ndarray:
-    """(3,) mean of the rendered robot's surface points over the views, camera frame [m]."""
-    k = camera.intrinsics
+def _robot_centre(depths: Sequence[np.ndarray], k: Intrinsics) -> np.ndarray:
+    """(3,) mean of the rendered robot's surface points of the virtual ``depths`` (inf: none)
+    over the views, camera frame [m]."""
     sums, n = np.zeros(3), 0
-    for v in views:
-        d = renderer.render(v.q, camera, surface=False).depth
+    for d in depths:
         ys, xs = np.nonzero(np.isfinite(d))
         z = d[ys, xs].astype(float)
         sums += [((xs - k.cx) * z / k.fx).sum(), ((ys - k.cy) * z / k.fy).sum(), z.sum()]
@@ -278,13 +277,18 @@ def fit_camera_pose(
         views.append(_View(q, None, m))
     tol = float(depth_tol)
 
-    def evaluate(pose: np.ndarray, lk: Intrinsics, lviews: list[_View]) -> np.ndarray:
+    def renders(pose: np.ndarray, lk: Intrinsics, lviews: list[_View]) -> list[np.ndarray]:
         cam = Camera(lk, pose, initial.name)
-        return np.array(
-            [v.cost(renderer.render(v.q, cam, surface=False).depth, tol) for v in lviews]
-        )
+        return [renderer.render(v.q, cam, surface=False).depth for v in lviews]
 
-    start = evaluate(initial.pose, k, views)
+    def costs(lviews: list[_View], depths: list[np.ndarray]) -> np.ndarray:
+        return np.array([v.cost(d, tol) for v, d in zip(lviews, depths, strict=True)])
+
+    def evaluate(pose: np.ndarray, lk: Intrinsics, lviews: list[_View]) -> np.ndarray:
+        return costs(lviews, renders(pose, lk, lviews))
+
+    first = renders(initial.pose, k, views)  # the start's cost, and the robot's centre
+    start = costs(views, first)
     if np.all(start[:, 2] == 0):
         raise InputError(
             "the robot is out of sight in every view at the initial pose (or, in depth frames, "
@@ -293,7 +297,7 @@ def fit_camera_pose(
             "depth unit (metres, or uint16 millimetres); or raise depth_tol"
         )
     pose = initial.pose.copy()
-    pivot = _robot_centre(renderer, views, initial)
+    pivot = _robot_centre(first, k)
     evaluations = 1
     for j, f in enumerate(levels):
         lk = _level_intrinsics(k, f)
