@@ -372,21 +372,21 @@ class World:
         """Back to rest at ``q0`` [rad] (default: :meth:`home_configuration`), time 0."""
         mujoco.mj_resetData(self.model, self.data)
         q0 = self.home_configuration() if q0 is None else self.robot.check_q(q0, "q0")
-        self.data.qpos[self._qadr] = q0
+        self._qpos[:] = q0
         self._q_ref[:] = q0
         self._set_dq_ref(0.0)
         mujoco.mj_forward(self.model, self.data)
         self._update_control()
         mujoco.mj_forward(self.model, self.data)
-        self._tau_applied[:] = self.data.qfrc_actuator[self._dadr]
+        self._tau_applied[:] = self._qfrc_actuator
         self._tau_sum[:] = 0.0
         self._tau_count = 0
         self._tau_last = None
 
     def set_qpos(self, q: np.ndarray, dq: np.ndarray | None = None) -> None:
         """Teleport the robot to ``q`` [rad] (and ``dq`` [rad/s]) and recompute (for checks)."""
-        self.data.qpos[self._qadr] = self.robot.check_q(q)
-        self.data.qvel[self._dadr] = 0.0 if dq is None else self.robot.check_q(dq, "dq")
+        self._qpos[:] = self.robot.check_q(q)
+        self._qvel[:] = 0.0 if dq is None else self.robot.check_q(dq, "dq")
         mujoco.mj_forward(self.model, self.data)
 
     def joint_state(self) -> JointState:
@@ -403,7 +403,7 @@ class World:
             self._tau_sum[:] = 0.0
             self._tau_count = 0
         tau = self._tau_last.copy() if self._tau_last is not None else self._tau_applied.copy()
-        return JointState(float(d.time), d.qpos[self._qadr].copy(), d.qvel[self._dadr].copy(), tau)
+        return JointState(float(d.time), self._qpos.copy(), self._qvel.copy(), tau)
 
     # ----------------------------------------------------------------- control
     def command_velocity(self, dq_cmd: np.ndarray) -> None:
@@ -490,7 +490,7 @@ class World:
 
     def external_torque(self) -> np.ndarray:
         """(n,) true external joint torque ``sum J_c^T F`` of all contacts on the robot [Nm]."""
-        q = self.data.qpos[self._qadr]
+        q = self._qpos
         tau = np.zeros(self.n)
         for c in self.contacts():
             tau += self.robot.contact_jacobian(q, c.link, c.position).T @ c.force
@@ -512,7 +512,7 @@ class World:
         """(n, n) MuJoCo's joint-space inertia of the robot at the current state."""
         M = np.zeros((self.model.nv, self.model.nv))
         mujoco.mj_fullM(self.model, self.data, M)
-        return M[self._dadr][:, self._dadr]  # (the rows, then the columns: slice or indices)
+        return M[self._dadr, self._dadr]  # (slices: the robot's block)
 
     def bias_force(self) -> np.ndarray:
         """(n,) MuJoCo's ``C(q, dq) dq + g(q)`` at the current state [Nm]."""
