@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from ctl_sim import HEXAGON, Log, Pusher, make_world, run, start_posture, truth_contact
 
-from coexist.control import ContactController, ContactInput, ControlState
+from coexist.control import ContactController, ContactInput, ControllerConfig, ControlState
 
 T_C = 0.005
 N_S = 20
@@ -34,13 +34,15 @@ def _pusher_at(q: np.ndarray, link: str, z_local: float, f_max: float) -> Pusher
     return Pusher(start=point - 0.16 * d, direction=d, f_max=f_max)
 
 
-def _push_run(reference, link, z_local, f_max, t_push, t_release, duration=9.0, sense=None):
+def _push_run(
+    reference, link, z_local, f_max, t_push, t_release, duration=9.0, sense=None, config=None
+):
     """Aim at where ``link`` is at ``t_push`` in the reference run, approach from then on."""
     q0, ref = reference
     pusher = _pusher_at(ref.q[int(round(t_push / T_C))], link, z_local, f_max)
     world = make_world(pusher)
     world.reset(q0)
-    ctrl = ContactController(world.robot, HEXAGON)
+    ctrl = ContactController(world.robot, HEXAGON, config)
 
     def schedule(t: float) -> float:  # approach at 10 cm/s, press, retract
         return min(0.1 * (t - t_push), 0.3) if t_push <= t < t_release else 0.0
@@ -121,6 +123,19 @@ def test_abort_switch_recovery_and_resume(abort_run):
     # resuming blends the command in: no jump at the switch back to idle
     k = last_abort + 1
     assert np.abs(dq[k] - dq[k - 1]).max() <= np.abs(dq[k - 1 : k + N_S + 1]).max() / N_S + 1e-9
+
+
+def test_an_acceleration_bound_holds_through_abort_and_resume(reference, abort_run):
+    # the strong push of the abort run with the command's change bounded by 15 rad/s^2
+    cfg = ControllerConfig(max_acceleration=15.0)
+    world, ctrl, log = _push_run(reference, "link3", 0.08, 40.0, 1.6, 3.5, config=cfg)
+    dq = log.array("dq")
+    assert np.abs(np.diff(dq, axis=0)).max() <= 15.0 * T_C + 1e-9
+    states = log.states
+    assert "abort" in states and states[-1] == "idle"
+    assert log.array("task_error")[-200:].max() <= 1e-3  # back on the hexagon
+    # without the bound the same push commands far larger changes
+    assert np.abs(np.diff(abort_run[2].array("dq"), axis=0)).max() > 2 * 15.0 * T_C
 
 
 def test_a_contact_that_comes_back_is_handled_again(reference):

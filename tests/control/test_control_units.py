@@ -109,6 +109,52 @@ def test_joint_limiter_keeps_velocity_and_position_limits(lwr):
     assert lim.scale_primary == 1.0 and lim.scale_secondary == pytest.approx(0.5)
 
 
+def test_joint_limiter_bounds_the_change_of_the_command(lwr):
+    a_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])  # rad/s^2
+    lim = JointLimiter(lwr, 0.005, max_acceleration=a_max)
+    free = JointLimiter(lwr, 0.005)
+    rng = np.random.default_rng(2)
+    out, ref = np.empty(7), np.empty(7)
+    prev = np.zeros(7)
+    q = np.zeros(7)  # far from every position limit
+    seen = set()
+    for k in range(200):
+        # a jumping primary part; a slow one beside a jumping secondary part; both slow
+        slow = k % 3 != 0
+        a = rng.normal(size=7) * 0.01 + prev if slow else rng.normal(size=7) * 2.0
+        b = rng.normal(size=7) * (0.01 if k % 3 == 2 else 2.0)
+        target = free.apply(q, a, b, ref).copy()
+        dq = lim.apply(q, a, b, out, prev).copy()
+        change = dq - prev
+        assert np.all(np.abs(change) <= a_max * 0.005 + 1e-12)
+        assert np.all(np.abs(dq) <= 0.95 * lwr.dq_max + 1e-12)
+        if 0.0 < lim.scale_change < 1.0:
+            # the secondary part gave way first: the primary part is kept, at the bound
+            assert np.max(np.abs(change) / (a_max * 0.005)) == pytest.approx(1.0)
+        elif lim.scale_change == 0.0:
+            # the primary part alone changes too fast: its change scaled as a whole
+            ca = free.apply(q, a, np.zeros(7), ref) - prev
+            np.testing.assert_allclose(change, ca / np.max(np.abs(ca) / (a_max * 0.005)))
+        else:
+            np.testing.assert_array_equal(dq, target)
+        seen.add(min(math.ceil(lim.scale_change), 1) + (lim.scale_change == 1.0))
+        prev = dq
+    assert seen == {0, 1, 2}  # each case met
+    # a small change passes untouched; no previous command: no bound
+    small = prev + 0.01
+    np.testing.assert_array_equal(lim.apply(q, small, np.zeros(7), out, prev), small)
+    assert lim.scale_change == 1.0
+    np.testing.assert_array_equal(lim.apply(q, -prev, np.zeros(7), out), -prev)
+    # the position guard keeps precedence: joints past their margin are driven back at once,
+    # as without the bound (not at a_max)
+    q_edge = lwr.q_max - 0.04
+    dq = lim.apply(q_edge, np.full(7, 0.5), np.zeros(7), out, np.full(7, 0.5))
+    np.testing.assert_array_equal(dq, free.apply(q_edge, np.full(7, 0.5), np.zeros(7), ref))
+    assert np.all(dq < 0.0)
+    with pytest.raises(ConfigError):
+        ControllerConfig(max_acceleration=0.0)
+
+
 def test_config_defaults_are_the_papers_and_bad_values_raise():
     c = ControllerConfig()
     assert (c.f_relax, c.f_abort, c.k_0, c.k_f, c.k_a, c.k_e, c.k_n, c.n_s, c.forgetting) == (

@@ -173,7 +173,12 @@ class ContactController:
             3, n, cfg.contact_sigma_threshold, cfg.contact_damping_max
         )
         self.limiter = JointLimiter(
-            robot, cfg.control_period, cfg.velocity_margin, cfg.limit_margin, cfg.limit_deceleration
+            robot,
+            cfg.control_period,
+            cfg.velocity_margin,
+            cfg.limit_margin,
+            cfg.limit_deceleration,
+            None if cfg.max_acceleration is None else cfg.gain("max_acceleration", n),
         )
         # buffers
         self._x = np.empty(3)
@@ -545,7 +550,7 @@ class ContactController:
             a += (1.0 - alpha) * self._blend_from
             b *= alpha
 
-        dq = self.limiter.apply(q, a, b, self._dq)
+        dq = self.limiter.apply(q, a, b, self._dq, self._dq_prev)
         self._dq_prev[:] = dq
         diff = self._u
         np.subtract(xd, x, out=diff)

@@ -77,6 +77,9 @@ class ControllerConfig:
         limit_margin: distance from each position limit where the guard stops the joint [rad].
         limit_deceleration: deceleration the guard assumes to stop a joint before its
             ``limit_margin`` [rad/s^2].
+        max_acceleration: bound on the command's change per period over ``T_c`` [rad/s^2],
+            one value or one per joint (not in the paper; None, the default: no bound). See
+            :class:`~coexist.control.joint_limiter.JointLimiter`.
     """
 
     k_p: Gain = 20.0
@@ -107,6 +110,7 @@ class ControllerConfig:
     velocity_margin: float = 0.95
     limit_margin: float = 0.05
     limit_deceleration: float = 10.0
+    max_acceleration: Gain | None = None
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -124,7 +128,11 @@ class ControllerConfig:
                     raise ConfigError(
                         f"ControllerConfig.{f.name} must be finite numbers, got {v!r}"
                     )
-        positive = ("k_p", "k_0", "k_f", "k_a", "k_e", "k_n", "control_period", "point_timeout")
+        positive: tuple[str, ...] = (
+            "k_p", "k_0", "k_f", "k_a", "k_e", "k_n", "control_period", "point_timeout",
+        )  # fmt: skip
+        if self.max_acceleration is not None:
+            positive += ("max_acceleration",)
         for name in positive:
             if np.any(np.asarray(getattr(self, name), dtype=float) <= 0.0):
                 raise ConfigError(f"ControllerConfig.{name} must be > 0, got {getattr(self, name)}")

@@ -19,6 +19,13 @@ dq"):
    slows down along its path instead of leaving it) and ``b`` dropped;
 4. a final per-joint clip enforces the interval in every case (only active when a joint is past
    its position margin, where the limit takes precedence over the task).
+
+With ``max_acceleration`` (optional, not in the paper), no joint's command may change by more
+than ``a_max T_c`` from the previous command ``dq_prev`` in one period, with the same priority:
+the secondary part is scaled (towards 0) first; if the primary part alone changes too fast, its
+whole change from ``dq_prev`` is scaled (direction kept). Both stay within the velocity limits
+(convex combinations of admissible commands); the position guard's clip is applied again after
+it and takes precedence.
 """
 
 from __future__ import annotations
@@ -37,6 +44,8 @@ class JointLimiter:
         velocity_margin: fraction of ``dq_max`` allowed.
         limit_margin: distance kept from the position limits [rad].
         limit_deceleration: braking deceleration assumed by the guard [rad/s^2].
+        max_acceleration: (n,) or scalar bound on the command's change per period divided by
+            ``T_c`` [rad/s^2]; None: no bound (the paper's controller).
     """
 
     def __init__(
@@ -46,6 +55,7 @@ class JointLimiter:
         velocity_margin: float = 0.95,
         limit_margin: float = 0.05,
         limit_deceleration: float = 10.0,
+        max_acceleration: float | np.ndarray | None = None,
     ) -> None:
         n = robot.n
         self.v_max = velocity_margin * robot.dq_max
@@ -54,6 +64,15 @@ class JointLimiter:
         self.q_lo = robot.q_min + limit_margin
         self.T = float(control_period)
         self.two_a = 2.0 * float(limit_deceleration)
+        self.dv_max = (
+            None
+            if max_acceleration is None
+            else np.broadcast_to(np.asarray(max_acceleration, dtype=float), (n,)) * self.T
+        )
+        self._dv = np.empty(n)
+        self._ratio = np.empty(n)
+        self._pa = np.empty(n)
+        self._rest = np.empty(n)
         self.lo = np.empty(n)
         self.hi = np.empty(n)
         self._d = np.empty(n)
@@ -61,6 +80,9 @@ class JointLimiter:
         #: scale applied to the secondary / primary part at the last call (1.0 = untouched)
         self.scale_secondary = 1.0
         self.scale_primary = 1.0
+        #: ``max_acceleration``: scale of the secondary part (1.0 = untouched, 0.0: the primary
+        #: part's change scaled too)
+        self.scale_change = 1.0
 
     def bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Admissible joint velocity interval ``(lo, hi)`` at ``q`` [rad/s] (internal buffers)."""
@@ -84,13 +106,70 @@ class JointLimiter:
         np.maximum(lo, self._v_min, out=lo)
         return lo, hi
 
-    def apply(self, q: np.ndarray, a: np.ndarray, b: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """The admissible command from primary ``a``, secondary ``b`` [rad/s], into ``out``."""
+    def apply(
+        self,
+        q: np.ndarray,
+        a: np.ndarray,
+        b: np.ndarray,
+        out: np.ndarray,
+        dq_prev: np.ndarray | None = None,
+    ) -> np.ndarray:
+        """The admissible command from primary ``a``, secondary ``b`` [rad/s], into ``out``
+        (``dq_prev``: the previous command [rad/s], for ``max_acceleration``)."""
         lo, hi = self.bounds(q)
         np.add(a, b, out=out)
-        self.scale_primary = self.scale_secondary = 1.0
-        if (out >= lo).all() and (out <= hi).all():
-            return out
+        self.scale_primary = self.scale_secondary = self.scale_change = 1.0
+        if not ((out >= lo).all() and (out <= hi).all()):
+            self._saturate(a, b, lo, hi, out)
+        if self.dv_max is not None and dq_prev is not None:
+            self._bound_change(a, dq_prev, lo, hi, out)
+        return out
+
+    def _bound_change(
+        self, a: np.ndarray, prev: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray
+    ) -> None:
+        """Bound ``out - prev`` by ``dv_max``: the secondary part's share of the command is
+        scaled first (the task keeps its speed), then, if the primary part alone changes too
+        fast, the whole change (its direction kept)."""
+        dv, ratio, dv_max = self._dv, self._ratio, self.dv_max
+        assert dv_max is not None
+        np.subtract(out, prev, out=dv)
+        np.abs(dv, out=ratio)
+        ratio /= dv_max
+        if ratio.max() <= 1.0:
+            return
+        # the primary part as it stands in ``out`` and the rest (secondary, after saturation)
+        pa = self._pa
+        np.multiply(a, self.scale_primary, out=pa)
+        rest = self._rest
+        np.subtract(out, pa, out=rest)
+        # largest s in [0, 1] with |pa + s rest - prev| <= dv_max on every joint
+        np.subtract(pa, prev, out=dv)  # the change with s = 0
+        s_hi, s_lo = 1.0, 0.0
+        for i in range(dv.size):
+            c, r, m = dv[i], rest[i], dv_max[i]
+            if r > 0.0:
+                s_hi, s_lo = min(s_hi, (m - c) / r), max(s_lo, (-m - c) / r)
+            elif r < 0.0:
+                s_hi, s_lo = min(s_hi, (-m - c) / r), max(s_lo, (m - c) / r)
+            elif abs(c) > m:
+                s_hi = -1.0
+        if s_lo <= s_hi and s_hi >= 0.0:
+            self.scale_change = s_hi
+            np.multiply(rest, s_hi, out=out)
+            out += pa
+        else:  # the primary part alone changes too fast: scale its whole change
+            np.abs(dv, out=ratio)
+            ratio /= dv_max
+            self.scale_change = 0.0
+            dv *= 1.0 / max(float(ratio.max()), 1.0)
+            np.add(prev, dv, out=out)
+        np.minimum(out, hi, out=out)
+        np.maximum(out, lo, out=out)
+
+    def _saturate(
+        self, a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray
+    ) -> None:
         with np.errstate(divide="ignore", invalid="ignore"):
             interior = (lo <= 0.0) & (hi >= 0.0)
             if ((a < lo) | (a > hi))[interior].any():
@@ -107,4 +186,3 @@ class JointLimiter:
                 self.scale_secondary = s_b
         np.minimum(out, hi, out=out)
         np.maximum(out, lo, out=out)
-        return out
