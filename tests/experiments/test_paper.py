@@ -72,33 +72,29 @@ def test_detection_and_task_metrics(paper):
 
 
 def test_localization_meets_the_bars(paper):
-    # measured (2-core AMD EPYC): 1.03 cm, 95.4 % (seeds 1-4: 1.12 cm / 94.9 %, 1.22 / 97.1,
-    # 0.98 / 97.9, 0.90 / 96.7), with the contact points one control period behind the loop
-    # and the noise of the counter-based stream; before those, 1.02 cm / 98.1 % (seeds 1-4:
-    # 95.2-96.9 %), when the misses by phase were: the hand on link 3 2 of 716 ticks, the push
-    # on link 6 11 of 150, the push on link 3 6 of 298, the box 37 of 1502 (mostly put on the
-    # link next to the touched one: a force through their joint's axis fits both), the wedge
-    # 6 of 527
+    # measured (2-core AMD EPYC): 0.97 cm, 97.7 % (seeds 1-4: 0.92 cm / 97.7 %, 1.21 / 97.2,
+    # 1.04 / 96.8, 0.90 / 94.7), with the force from [observer] force_gain = 100; with the
+    # detection's residual (K_I = 50) for the force as well: 1.03 cm / 95.4 % (seeds 1-4:
+    # 1.12 / 94.9, 1.22 / 97.1, 0.98 / 97.9, 0.90 / 96.7)
     _, m, _ = paper
     assert m["localization.error_m_median"] <= 0.02
     assert m["localization.link_accuracy"] >= 0.95
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="not met yet; measured here (2-core AMD EPYC): force error median 13.1 % (seeds 1-4: "
-    "14.9, 12.2, 13.7, 11.6 %). SPEC eq. 5 at the true contact gives 12.0 % (13.5, 8.0, 14.1, "
-    "11.2 %): LWR4+ link 3 contacts give a rank-2 J_c, its three shoulder axes meeting in one "
-    "point; on the full-rank ticks the estimate is at 3.0 %",
-)
 def test_force_meets_the_bar(paper):
+    # measured: 9.75 % (seeds 1-4: 8.5, 11.8, 12.2, 10.0 %), the force from a second observer
+    # of K_I = 100 1/s at the point found with the detection's residual ([observer]
+    # force_gain); from the detection's residual (K_I = 50) 13.1 % (14.9, 12.2, 13.7, 11.6 %).
+    # A narrow pass: the median lies between the box's ticks on link 5 (about 3 %) and the
+    # touches of link 3 (20-27 %: its J_c has rank 2, the shoulder's three axes meeting in one
+    # point), so it moves with the share of each (docs/scenarios.md, [observer])
     _, m, _ = paper
     assert m["force.rel_error_median"] <= 0.10
 
 
 def test_force_on_full_rank_contacts(paper):
     # the observer's bar where J_c has full rank (links 5-6 here), in the closed loop:
-    # measured 3.0 % over 53 % of the force ticks (seeds 1-4: 2.6-3.0 % over 41-54 %)
+    # measured 3.2 % over 52 % of the force ticks (seeds 1-4: 3.0-3.4 % over 41-57 %)
     _, m, _ = paper
     assert m["force.rel_error_full_rank_median"] <= 0.10
     assert 0.2 < m["force.full_rank_fraction"] < 0.8

@@ -7,8 +7,10 @@ import json
 import numpy as np
 import pytest
 
+from coexist.errors import ConfigError
 from coexist.experiments.run import run
-from coexist.experiments.runner import run_scenario
+from coexist.experiments.runner import FORCE_LEVER_TOL_M, run_scenario
+from coexist.observer import estimate_force
 from coexist.robot import RobotModel, load_description
 from coexist.sim.scenario import parse_scenario
 from coexist.sim.world import WorldConfig
@@ -107,6 +109,7 @@ def test_outputs_are_written(relax_run):
         ("dq_cmd", (n, 7)),
         ("tau", (n, 7)),
         ("r", (n, 7)),
+        ("r_force", (n, 7)),
         ("force_est", (n, 3)),
         ("force_true", (n, 3)),
         ("force_true_point", (n, 3)),
@@ -132,6 +135,24 @@ def test_outputs_are_written(relax_run):
     assert [s["state"] for s in saved["snapshots"]] == ["relax", "relax", "idle"]
 
 
+def _observable_error(log, model, on):
+    """Median over the ticks ``on`` of eq. 5 at the true point against the truth's part that
+    eq. 5 can see there (on link 3, all but the component along the line from the shoulder's
+    meeting axes, link 2's origin, to the contact), relative to the true force."""
+    seen = []
+    for k in np.flatnonzero(on):
+        u = log["point_true"][k] - model.link_pose(log["q"][k], "link2")[:3, 3]
+        u /= np.linalg.norm(u)
+        f, f_tp = log["force_true"][k], log["force_true_point"][k]
+        seen.append(np.linalg.norm(f - (f @ u) * u - f_tp) / np.linalg.norm(f))
+    return float(np.median(seen))
+
+
+def _on_link3(log):
+    on3 = log["detected"] & (log["link_true"] == "link3")
+    return on3 & (np.linalg.norm(log["force_true"], axis=1) > 5.0)
+
+
 def test_force_at_the_true_contact(relax_run):
     # eq. 5 at the true point: on the LWR4+'s link 3 the three shoulder axes meet in one
     # point (link 2's origin), so J_c^T has rank 2 there: a force along the line from that
@@ -140,26 +161,61 @@ def test_force_at_the_true_contact(relax_run):
     out, m = relax_run
     log = np.load(out / "log.npz")
     model = RobotModel(load_description("lwr4p"), WorldConfig().base_pose())
-    on3 = log["detected"] & (log["link_true"] == "link3")
-    on3 &= np.linalg.norm(log["force_true"], axis=1) > 5.0
+    on3 = _on_link3(log)
     assert on3.sum() > 100
     assert np.all(log["force_true_rank"][on3] == 2)
-    along, seen = [], []
+    along = []
     for k in np.flatnonzero(on3):
         u = log["point_true"][k] - model.link_pose(log["q"][k], "link2")[:3, 3]
-        u /= np.linalg.norm(u)
-        f, f_tp = log["force_true"][k], log["force_true_point"][k]
-        along.append(abs(f_tp @ u) / np.linalg.norm(f_tp))
-        seen.append(np.linalg.norm(f - (f @ u) * u - f_tp) / np.linalg.norm(f))
+        f_tp = log["force_true_point"][k]
+        along.append(abs(f_tp @ u) / np.linalg.norm(u) / np.linalg.norm(f_tp))
     assert max(along) < 1e-6
     # measured 8.9 %: r lags the force by 1/K_I (20 ms) as the hand presses and lets go
-    assert np.median(seen) < 0.15
+    assert _observable_error(log, model, on3) < 0.15
     assert m["force.rel_error_true_point_median"] > 0.05  # what the line of action hides
     assert m["force.full_rank_fraction"] == 0.0  # every touch of this run is on link 3
     # no force prior by default: the estimate is eq. 5's
     np.testing.assert_array_equal(log["force_est"], log["force_est_eq5"])
     assert m["force.rel_error_eq5_median"] == m["force.rel_error_median"]
     assert m["force.rel_error_full_rank_median"] is None
+    # no force_gain by default: the force comes from the detection's residual
+    np.testing.assert_array_equal(log["r_force"], log["r"])
+
+
+def test_force_gain_estimates_eq5_from_a_faster_residual():
+    # [observer] force_gain: a second observer's residual (10 ms instead of 20 ms) gives eq. 5
+    # at the point the camera and the first residual found
+    sc = _scenario(
+        [_push("link3", 2.5, 5.0, 12.0)],
+        8.0,
+        observer={**BASE["observer"], "force_gain": 100.0},
+    )
+    log = run_scenario(sc, progress=False).log
+    model = RobotModel(load_description("lwr4p"), WorldConfig().base_pose())
+    on = log["detected"] & (log["link_est"] != "")
+    assert on.sum() > 100
+    assert np.abs(log["r_force"][on] - log["r"][on]).max() > 0.05
+    for k in np.flatnonzero(on)[::7]:
+        J = model.contact_jacobian(log["q"][k], str(log["link_est"][k]), log["point_est"][k])
+        f = estimate_force(J, log["r_force"][k], atol=FORCE_LEVER_TOL_M).force
+        np.testing.assert_allclose(log["force_est"][k], f, rtol=0, atol=1e-9)
+    # both residuals against the true external torque J^T F along the same run: the faster
+    # one follows the touch's onset closer (its lag is 10 ms, not 20) and is noisier where the
+    # push is steady and before it. Measured: onset 0.30 / 0.41 Nm, steady 0.20 / 0.16 Nm,
+    # contact-free spread 0.061 / 0.035 Nm (force_gain / gain)
+    t, ft = log["t"], np.linalg.norm(log["force_true"], axis=1)
+    tau = np.zeros_like(log["r"])
+    for k in np.flatnonzero(ft > 0):
+        J = model.contact_jacobian(log["q"][k], str(log["link_true"][k]), log["point_true"][k])
+        tau[k] = J.T @ log["force_true"][k]
+    k0 = int(np.flatnonzero(ft > 0)[0])
+    steady, free = (t > 3.5) & (t < 4.5), (t > 1.0) & (t < 2.0)
+    err = {n: np.linalg.norm(log[n] - tau, axis=1) for n in ("r", "r_force")}
+    assert err["r_force"][k0 : k0 + 20].mean() < 0.85 * err["r"][k0 : k0 + 20].mean()
+    assert np.median(err["r_force"][steady]) > np.median(err["r"][steady])
+    assert log["r_force"][free].std(axis=0).mean() > 1.3 * log["r"][free].std(axis=0).mean()
+    with pytest.raises(ConfigError, match="force_gain"):
+        _scenario([], 1.0, observer={"force_gain": 0.0})
 
 
 def test_strong_push_aborts_and_resumes():

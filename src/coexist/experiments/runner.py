@@ -18,7 +18,8 @@ near one of the three nearest candidates, each a prior of its own
 (:class:`~coexist.observer.ContactRefiner`; the cheapest wins). A refined point that leaves at
 most 5 % of ``|r|`` unexplained is a fresh point for the controller even while the camera sees
 nothing near the arm (the controller's safe stop is for a contact without a trustworthy
-``J_c``).
+``J_c``). The force is SPEC eq. 5 at that point, from the same residual or, with
+``[observer] force_gain``, from a second observer's faster one.
 
 Everything runs in one process and in simulated time, so results do not depend on the host's
 speed; wall-clock timings of each stage are measured and reported alongside.
@@ -365,6 +366,15 @@ class RunResult:
     cameras: list[dict[str, Any]] = field(default_factory=list)
 
 
+def _force_observer(sc: Scenario, model: RobotModel) -> MomentumObserver | None:
+    """The observer of ``observer.force_gain`` whose residual the force estimate uses (None:
+    the force comes from the detection's residual)."""
+    g = sc.observer.force_gain
+    if g is None or g == sc.observer.gain:
+        return None
+    return MomentumObserver(model, g, torque_sampling="mean")
+
+
 def calibrate_thresholds(
     sc: Scenario, desc: RobotDescription, world_desc: RobotDescription, q0: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -564,6 +574,7 @@ def _run_scenario(
             history=history,
         )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
+        obs_force = _force_observer(sc, model)
         det = CollisionDetector(thresholds)
         ctrl = ContactController(model, traj, _controller_config(sc))
         nz = _joint_noise(sc).sampler(model.n, sc.seed)
@@ -600,6 +611,8 @@ def _run_scenario(
                 worker.hand_over(filtered)
             r = obs.step(s.q, s.dq, s.tau, dt)
             d = det.step(r, dt)
+            # the residual of the force estimate (observer.force_gain; else r itself)
+            r_force = r if obs_force is None else obs_force.step(s.q, s.dq, s.tau, dt)
             if not d.detected:
                 stay_link = None  # that contact is over
                 if switch_test is not None:
@@ -633,6 +646,7 @@ def _run_scenario(
             # the camera's evidence for each prior: depth-space distance and the distance
             # without the occlusion rule (ContactPoint.distance, .direct_distance) [m]
             cand_dist = np.full((REFINE_PRIORS, 2), np.nan)
+            normal = None  # the refined point's surface normal
             c_link = depth_link = last_points[0].link if last_points else None
             c_pos = depth_pos = None
             point_t = last_point_t
@@ -687,15 +701,20 @@ def _run_scenario(
                         contact_ms[-1] += spent * 1e3
                     if ref is not None:
                         c_link, c_pos, est = ref.link, ref.position, ref.estimate
-                        if complete:  # the part eq. 5 cannot see, from the surface normal
-                            force_eq5 = est.force
-                            est = complete_along_normal(est, ref.normal)
+                        normal = ref.normal
                         stay_link = ref.link
                         stay_local = _to_link(model, s.q, ref.link, ref.position)
                         if ref.unexplained_nm <= REFINE_FRESH_REL * norm(r):
                             # the residual alone pins the point down: it is a fresh one,
                             # even while the camera sees nothing near the arm
                             point_t = s.t
+                if obs_force is not None:  # eq. 5 at the chosen point, the force's residual
+                    est = estimate_force(
+                        model.contact_jacobian(s.q, c_link, c_pos), r_force, atol=FORCE_LEVER_TOL_M
+                    )
+                if complete and normal is not None:  # the part eq. 5 cannot see, from the
+                    force_eq5 = est.force  # surface normal
+                    est = complete_along_normal(est, normal)
                 force = est.force
                 basis[:, : est.rank] = est.observable
             cin = ContactInput(
@@ -728,7 +747,9 @@ def _run_scenario(
             f_true_point, rank_true = np.full(3, np.nan), 0
             if d.detected and link_true in model.link_names:
                 e_true = estimate_force(
-                    model.contact_jacobian(s.q, link_true, p_true), r, atol=FORCE_LEVER_TOL_M
+                    model.contact_jacobian(s.q, link_true, p_true),
+                    r_force,
+                    atol=FORCE_LEVER_TOL_M,
                 )
                 f_true_point, rank_true = e_true.force, e_true.rank
             # against the true contact nearest to the estimate (a hand on two links at once
@@ -748,6 +769,7 @@ def _run_scenario(
                 dq_cmd=out.dq,
                 tau=s.tau,
                 r=r.copy(),
+                r_force=r_force.copy(),
                 cd=d.ratio,
                 detected=d.detected,
                 force_est=force,

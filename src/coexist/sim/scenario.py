@@ -174,6 +174,11 @@ class ObserverConfig:
     """``[observer]``: momentum observer gains and detection thresholds."""
 
     gain: float = 50.0  # K_I [1/s]
+    # beyond the paper: K_I [1/s] of a second observer whose residual gives the force
+    # estimate (SPEC eq. 5) at the contact point that the first one's residual and the camera
+    # found (None: the first one's); the detection and the point want a residual with little
+    # noise, the force a short lag (docs/scenarios.md has the measurements)
+    force_gain: float | None = None
     thresholds: tuple[float, ...] | None = None  # r_low [Nm]; None: calibrate first
     calibration_s: float = 6.0  # contact-free run of the task used to calibrate [s]
     margin: float = 2.0  # r_low = margin * max |r| + floor on that run
@@ -341,6 +346,9 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}].fit_views: must be >= 1, got {c.fit_views}")
     if not 0 <= sc.mass_spread < 0.5:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
+    fg = sc.observer.force_gain
+    if fg is not None and not (math.isfinite(fg) and fg > 0):
+        raise ConfigError(f"observer.force_gain: must be a gain > 0 [1/s], got {fg}")
     if sc.observer.force_prior not in FORCE_PRIORS:
         raise ConfigError(
             f"observer.force_prior: {sc.observer.force_prior!r} unknown; choose from "
