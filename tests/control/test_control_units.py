@@ -109,6 +109,31 @@ def test_joint_limiter_keeps_velocity_and_position_limits(lwr):
     assert lim.scale_primary == 1.0 and lim.scale_secondary == pytest.approx(0.5)
 
 
+def test_joint_limiter_command_is_continuous_across_a_position_margin(lwr):
+    # joint 4 sweeps across its lower margin while the primary part drives it down: it stops
+    # at its guard (or is driven back past the margin) and the other joints keep their
+    # command, on both sides of the margin (no stall-then-release chatter)
+    lim = JointLimiter(lwr, 0.005)
+    out = np.empty(7)
+    a = np.array([0.3, -0.2, 0.1, -0.4, 0.2, 0.0, 0.1])
+    b = np.array([0.1, 0.1, -0.1, 0.0, 0.0, 0.1, 0.0])
+    margin = lwr.q_min[3] + 0.05
+    others = np.arange(7) != 3
+    prev = None
+    for delta in np.linspace(-1e-3, 1e-3, 41):
+        q = np.zeros(7)
+        q[3] = margin + delta
+        dq = lim.apply(q, a, b, out).copy()
+        np.testing.assert_allclose(dq[others], (a + b)[others])
+        if delta >= 0.0:
+            assert q[3] + dq[3] * 0.005 >= margin - 1e-12  # never past the margin
+        else:
+            assert dq[3] > 0.0  # driven back
+        if prev is not None:
+            assert np.abs(dq - prev).max() < 0.05  # continuous in q (the step is 50 urad)
+        prev = dq
+
+
 def test_joint_limiter_bounds_the_change_of_the_command(lwr):
     a_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])  # rad/s^2
     lim = JointLimiter(lwr, 0.005, max_acceleration=a_max)

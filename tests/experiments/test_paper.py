@@ -72,19 +72,20 @@ def test_detection_and_task_metrics(paper):
 
 
 def test_localization_meets_the_bars(paper):
-    # measured (2-core AMD EPYC): 0.97 cm, 97.7 % (seeds 1-4: 0.92 cm / 97.7 %, 1.21 / 97.2,
-    # 1.04 / 96.8, 0.90 / 94.7), with the force from [observer] force_gain = 100; with the
-    # detection's residual (K_I = 50) for the force as well: 1.03 cm / 95.4 % (seeds 1-4:
-    # 1.12 / 94.9, 1.22 / 97.1, 0.98 / 97.9, 0.90 / 96.7)
+    # measured (2-core AMD EPYC): 0.90 cm, 97.6 % (seeds 1-4: 0.91 cm / 97.5 %, 0.85 / 96.2,
+    # 1.06 / 97.5, 0.90 / 94.6), with the force from [observer] force_gain = 100; with the
+    # detection's residual (K_I = 50) for the force as well and the joint-limit guard of
+    # before: 1.03 cm / 95.4 % (seeds 1-4: 1.12 / 94.9, 1.22 / 97.1, 0.98 / 97.9, 0.90 / 96.7)
     _, m, _ = paper
     assert m["localization.error_m_median"] <= 0.02
     assert m["localization.link_accuracy"] >= 0.95
 
 
 def test_force_meets_the_bar(paper):
-    # measured: 9.75 % (seeds 1-4: 8.5, 11.8, 12.2, 10.0 %), the force from a second observer
+    # measured: 8.8 % (seeds 1-4: 8.9, 10.4, 12.0, 9.9 %), the force from a second observer
     # of K_I = 100 1/s at the point found with the detection's residual ([observer]
-    # force_gain); from the detection's residual (K_I = 50) 13.1 % (14.9, 12.2, 13.7, 11.6 %).
+    # force_gain); from the detection's residual (K_I = 50), with the joint-limit guard of
+    # before, 13.1 % (14.9, 12.2, 13.7, 11.6 %).
     # A narrow pass: the median lies between the box's ticks on link 5 (about 3 %) and the
     # touches of link 3 (20-27 %: its J_c has rank 2, the shoulder's three axes meeting in one
     # point), so it moves with the share of each (docs/scenarios.md, [observer])
@@ -94,7 +95,7 @@ def test_force_meets_the_bar(paper):
 
 def test_force_on_full_rank_contacts(paper):
     # the observer's bar where J_c has full rank (links 5-6 here), in the closed loop:
-    # measured 3.2 % over 52 % of the force ticks (seeds 1-4: 3.0-3.4 % over 41-57 %)
+    # measured 3.2 % over 54 % of the force ticks (seeds 1-4: 3.0-3.4 % over 50-56 %)
     _, m, _ = paper
     assert m["force.rel_error_full_rank_median"] <= 0.10
     assert 0.2 < m["force.full_rank_fraction"] < 0.8

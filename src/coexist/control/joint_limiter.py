@@ -13,12 +13,16 @@ Per joint the admissible interval ``[lo, hi]`` is the intersection of
 Resolution (a simple task-priority saturation, documented in SPEC terms as "scaling of the whole
 dq"):
 1. if ``a + b`` is admissible it is returned unchanged (the common case, no cost);
-2. else the secondary part is scaled by the largest ``s`` in [0, 1] that makes ``a + s b``
-   admissible, so the task keeps its speed and the self-motion gives way first;
-3. if ``a`` alone is not admissible, ``a`` is scaled as a whole (direction kept: the end effector
-   slows down along its path instead of leaving it) and ``b`` dropped;
-4. a final per-joint clip enforces the interval in every case (only active when a joint is past
-   its position margin, where the limit takes precedence over the task).
+2. else, against the velocity limits, the secondary part is scaled by the largest ``s`` in
+   [0, 1] that keeps ``a + s b`` within them, so the task keeps its speed and the self-motion
+   gives way first;
+3. if ``a`` alone exceeds a velocity limit, ``a`` is scaled as a whole (direction kept: the end
+   effector slows down along its path instead of leaving it) and ``b`` dropped;
+4. a final per-joint clip enforces the whole interval, position guard included: a joint at its
+   guard stops there (or is driven back past its margin) and the other joints keep their
+   command. The command is thus continuous in ``q``. (When the guard's room also scaled the
+   other joints, a joint just inside its margin stalled the whole command and, one period
+   later just past it, was clipped alone: the command alternated between the two.)
 
 With ``max_acceleration`` (optional, not in the paper), no joint's command may change by more
 than ``a_max T_c`` from the previous command ``dq_prev`` in one period, with the same priority:
@@ -170,17 +174,20 @@ class JointLimiter:
     def _saturate(
         self, a: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray
     ) -> None:
+        # the scaling answers the velocity limits only; the position guard clips its joint
+        # (a scale set by a joint's room before its margin would jump from about 0 to 1 as
+        # the joint crosses it, and the whole command chatter at the margin)
+        vlo, vhi = self._v_min, self.v_max
         with np.errstate(divide="ignore", invalid="ignore"):
-            interior = (lo <= 0.0) & (hi >= 0.0)
-            if ((a < lo) | (a > hi))[interior].any():
+            if ((a < vlo) | (a > vhi)).any():
                 # scale the primary part as a whole; the null space gets no room
-                lim = np.where(a > 0.0, hi / a, np.where(a < 0.0, lo / a, np.inf))
-                s_a = float(np.clip(np.min(lim[interior]), 0.0, 1.0))
+                lim = np.where(a > 0.0, vhi / a, np.where(a < 0.0, vlo / a, np.inf))
+                s_a = float(np.clip(np.min(lim), 0.0, 1.0))
                 np.multiply(a, s_a, out=out)
                 self.scale_primary, self.scale_secondary = s_a, 0.0
             else:
-                room = np.where(b > 0.0, (hi - a) / b, np.where(b < 0.0, (lo - a) / b, np.inf))
-                s_b = float(np.clip(np.min(room[interior]) if interior.any() else 0.0, 0.0, 1.0))
+                room = np.where(b > 0.0, (vhi - a) / b, np.where(b < 0.0, (vlo - a) / b, np.inf))
+                s_b = float(np.clip(np.min(room), 0.0, 1.0))
                 np.multiply(b, s_b, out=out)
                 out += a
                 self.scale_secondary = s_b
