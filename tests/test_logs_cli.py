@@ -152,6 +152,28 @@ def test_bench_writes_figures_with_machine(tmp_path, capsys):
     assert "model.dynamics_us" in capsys.readouterr().out
 
 
+def test_output_paths_that_cannot_be_written_are_said_before_the_work(tmp_path, capsys):
+    # a folder where a file is asked for, a file in the way of the folder: exit code 2 and a
+    # message before the benchmarks (or a run, a demo) spend their time, no traceback
+    blocker = tmp_path / "a_file"
+    blocker.write_text("kept")
+    cases = [
+        (["bench", "model", "--json", str(tmp_path)], "is an existing folder"),
+        (["bench", "model", "--json", str(blocker / "b.json")], "is an existing file"),
+        (["demo", "--out", str(blocker)], "is an existing file"),
+        (["demo", "--out", str(tmp_path / "d"), "--duration", "nan"], "finite time > 0"),
+        (["run", "paper", "--out", str(blocker), "--duration", "0.1"], "is an existing file"),
+        (["run", "paper", "--out", str(tmp_path / "r"), "--seed", "-1"], "integer >= 0"),
+        (["run", "paper", "--out", str(tmp_path / "r"), "--duration", "0"], "finite time > 0"),
+    ]
+    for argv, message in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (argv, err)
+    assert blocker.read_text() == "kept"
+    assert not (tmp_path / "d").exists() and not (tmp_path / "r").exists()
+
+
 def test_module_entry_point_runs():
     import subprocess
     import sys

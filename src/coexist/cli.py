@@ -9,6 +9,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from coexist._paths import output_file
 from coexist.errors import CoexistError
 
 if TYPE_CHECKING:
@@ -27,8 +28,7 @@ def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
 
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(payload, indent=2))
+        output_file(path).write_text(json.dumps(payload, indent=2))
 
 
 def cmd_check_model(args: argparse.Namespace) -> int:
@@ -74,8 +74,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"{th.residual_std[j]:11.3f} {th.torque_offset[j]:12.3f}"
         )
     if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        th.save(args.json)
+        th.save(output_file(args.json))
     return 0
 
 
@@ -293,6 +292,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if getattr(args, "json", None):  # a bad output path said before the work, not after
+            output_file(args.json)
         return int(args.fn(args))
     except CoexistError as exc:
         print(f"coexist {args.command}: error: {exc}", file=sys.stderr)

@@ -34,7 +34,10 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ({"durration": 3}, r"^durration: unknown key; valid keys here: name, description"),
         ({"task": {"type": "circle"}}, r"task.type: 'circle' unknown; choose from"),
         ({"task": {"speed": "fast"}}, r"task.speed: expected a number, got 'fast'"),
-        ({"robot": {"q0": [0, 1]}, "duration": -1}, r"duration: must be > 0"),
+        ({"robot": {"q0": [0, 1]}, "duration": -1}, r"duration: must be a finite time > 0"),
+        ({"duration": float("inf")}, r"duration: must be a finite time > 0 \[s\], got inf"),
+        ({"seed": -1}, r"seed: must be an integer >= 0, got -1"),
+        ({"seed": 1.5}, r"seed: expected an integer, got 1.5"),
         (
             {"pushers": [{"name": "h", "pushes": [{"lnk": "link3"}]}]},
             r"pushers\[0\].pushes\[0\].lnk: unknown key",
@@ -225,3 +228,23 @@ def test_a_camera_pose_given_as_a_matrix():
         {"cameras": [{"name": "c", "eye": [1.5, 1.0, 1.2], "target": [0, 0, 0.5]}]}
     )
     np.testing.assert_allclose(make_cameras(by_eye)[0].pose, T)
+
+
+def test_overrides_are_validated_before_anything_runs(tmp_path):
+    from coexist.errors import InputError
+    from coexist.experiments.run import run
+    from coexist.experiments.runner import run_scenario
+
+    sc = load_scenario("paper")
+    assert sc.with_(seed=3).seed == 3
+    with pytest.raises(ConfigError, match=r"seed: must be an integer >= 0, got -1"):
+        sc.with_(seed=-1)
+    with pytest.raises(ConfigError, match=r"duration: must be a finite time > 0 \[s\], got 0"):
+        run_scenario(sc, duration=0.0)
+    # an output folder that cannot be made is said before the simulation, not after it
+    blocker = tmp_path / "a_file"
+    blocker.write_text("kept")
+    for out in (blocker, blocker / "sub"):
+        with pytest.raises(InputError, match="output folder"):
+            run(sc, out, duration=0.1)
+    assert blocker.read_text() == "kept"

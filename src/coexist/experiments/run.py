@@ -8,14 +8,15 @@ from typing import Any
 
 import numpy as np
 
+from coexist._paths import output_dir
 from coexist.experiments.metrics import compute_metrics
 from coexist.experiments.plots import plot_fig5, plot_snapshots
 from coexist.experiments.runner import RunResult, make_cameras, run_scenario
-from coexist.sim.scenario import Scenario, load_scenario
+from coexist.sim.scenario import Scenario, check_duration, load_scenario
 
 
 def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
-    out.mkdir(parents=True, exist_ok=True)
+    out = output_dir(out)
     metrics = compute_metrics(res.log, res.wall_s, res.contact_ms, res.control_ms)
     metrics["timing.warm_up_s"] = res.warm_up_s
     metrics["scenario"] = res.scenario.name
@@ -42,9 +43,17 @@ def run(
     duration: float | None = None,
     progress: bool | None = None,
 ) -> dict[str, Any]:
-    """Load, simulate and write a scenario; returns the metrics."""
+    """Load, simulate and write a scenario into the folder ``out``; returns the metrics.
+
+    Raises:
+        ConfigError: a bad scenario, ``seed`` or ``duration`` [s].
+        InputError: ``out`` is a file or cannot be made (checked before the run starts).
+    """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     if seed is not None:
         sc = sc.with_(seed=seed)
+    if duration is not None:
+        duration = check_duration(duration)
+    folder = output_dir(out)
     res = run_scenario(sc, duration=duration, progress=progress)
-    return write_outputs(res, Path(out))
+    return write_outputs(res, folder)

@@ -64,7 +64,7 @@ from coexist.robot.description import RobotDescription
 from coexist.robot.mismatch import scale_link_masses
 from coexist.sim.noise import JointNoise
 from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
-from coexist.sim.scenario import Scenario
+from coexist.sim.scenario import Scenario, check_duration
 from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import World, WorldConfig
 
@@ -510,7 +510,7 @@ def _run_scenario(
     progress: bool | None,
     snapshot_times: tuple[float, ...] | None,
 ) -> RunResult:
-    duration = sc.duration if duration is None else float(duration)
+    duration = sc.duration if duration is None else check_duration(duration)
     desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
     world_desc = (
         scale_link_masses(desc, spread=sc.mass_spread, seed=sc.seed) if sc.mass_spread else desc

@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
 
+from coexist._paths import output_dir
+from coexist.errors import InputError
 from coexist.robot import load_description
 from coexist.sim.render import Renderer
 from coexist.sim.world import World
@@ -25,7 +28,10 @@ def run_demo(out_dir: Path, robot: str = "lwr4p", duration_s: float = 3.0) -> li
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out_dir.mkdir(parents=True, exist_ok=True)
+    duration_s = float(duration_s)
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise InputError(f"duration_s: must be a finite time > 0 [s], got {duration_s}")
+    output_dir(out_dir)
     desc = load_description(robot)
     with World(desc) as world:
         q0 = np.clip(READY_POSTURE[: world.n], world.robot.q_min, world.robot.q_max)

@@ -300,7 +300,14 @@ class Scenario:
     source: str = ""
 
     def with_(self, **changes: Any) -> Scenario:
-        return dataclasses.replace(self, **changes)
+        """A copy with ``changes`` (field names), validated as a file's would be.
+
+        Raises:
+            ConfigError: a changed value is out of range (e.g. a negative seed).
+        """
+        sc = dataclasses.replace(self, **changes)
+        _validate(sc)
+        return sc
 
 
 TASK_TYPES = ("hexagon", "waypoints", "point_to_point")
@@ -309,9 +316,20 @@ LOCALIZE_WHEN = ("contact", "always")
 FORCE_PRIORS = ("none", "normal")
 
 
+def check_duration(duration: float, where: str = "duration") -> float:
+    """``duration`` [s] as a float, or a ConfigError naming ``where``: it must be finite and
+    > 0 (an infinite one would never end, and TOML can spell ``inf``)."""
+    d = float(duration)
+    if not (math.isfinite(d) and d > 0):
+        raise ConfigError(f"{where}: must be a finite time > 0 [s], got {duration}")
+    return d
+
+
 def _validate(sc: Scenario) -> None:
-    if not sc.duration > 0:
-        raise ConfigError(f"duration: must be > 0 [s], got {sc.duration}")
+    check_duration(sc.duration)
+    # NumPy's generators (noise, pushers, masses) take integers >= 0 only; a bool is no seed
+    if isinstance(sc.seed, bool) or not isinstance(sc.seed, int) or sc.seed < 0:
+        raise ConfigError(f"seed: must be an integer >= 0, got {sc.seed!r}")
     if sc.task.type not in TASK_TYPES:
         raise ConfigError(f"task.type: {sc.task.type!r} unknown; choose from {TASK_TYPES}")
     if sc.task.type != "hexagon" and len(sc.task.points) < 2:
