@@ -40,6 +40,16 @@ def test_check_model_panda_on_real_log(tmp_path):
     assert nf[6] > 2 * res["rms_nm"][6]
 
 
+def test_a_real_log_given_to_the_other_robot_is_refused(capsys):
+    # both arms have 7 joints: only their joint ranges tell the logs apart (the LWR4+'s joint
+    # 6 swings to -1.8 rad, below the Panda's -0.02; the Panda's joint 6 beyond the LWR4+'s)
+    lwr = real_path("lwr4plus_free_motion", "m1.npz")
+    panda = real_path("panda_free_motion", "panda_excitation.npz")
+    for log, robot in ((lwr, "panda"), (panda, "lwr4p")):
+        assert main(["check-model", str(log), "--robot", robot]) == 2
+        assert f"beyond {robot}'s limits" in capsys.readouterr().err
+
+
 def _sim_log(tmp_path, robot_name="lwr4p", n=400):
     """A log made from the model itself: exact torques, so check-model must give ~0."""
     from coexist.robot import load_robot
@@ -150,6 +160,36 @@ def test_bench_writes_figures_with_machine(tmp_path, capsys):
     assert fig["machine"] == res["machine"]["cpu"] and res["machine"]["cores"] >= 1
     assert "speedup_vs_reference" in fig
     assert "model.dynamics_us" in capsys.readouterr().out
+
+
+def test_a_log_of_another_robot_or_in_degrees_and_bad_sample_ranges_are_refused(tmp_path, capsys):
+    from coexist.observer import calibrate
+    from coexist.robot import load_robot
+
+    robot = load_robot("lwr4p")
+    t = np.arange(200) * 0.005
+    q = 0.5 * np.sin(t[:, None] + np.arange(7))  # within every joint's limits [rad]
+    path = tmp_path / "deg.npz"
+    np.savez(path, t=t, q=np.degrees(q), dq=np.zeros((200, 7)), tau=np.zeros((200, 7)))
+    log = load_joint_log(tmp_path / "deg.npz")
+    with pytest.raises(LogError, match=r"beyond lwr4p's limits .* or in degrees\?"):
+        log.check_joint_range(robot.q_min, robot.q_max, robot.name)
+    np.savez(path, t=t, q=q, dq=np.zeros((200, 7)), tau=np.zeros((200, 7)))
+    with pytest.raises(LogError, match="or in degrees"):  # the library refuses it too
+        calibrate(robot, log)
+    load_joint_log(path).check_for(robot)  # in radians: no error
+    with pytest.raises(LogError, match=r"need 0 <= START, STOP <= 200"):
+        load_joint_log(path).slice(5, 6)
+    for samples, message in (
+        ("5:3", "STOP - START >= 2"),
+        ("a:b", "takes START:STOP"),
+        ("7", "takes START:STOP"),
+        ("0:999", "STOP <= 200"),
+    ):
+        assert main(["calibrate", str(path), "--robot", "lwr4p", "--samples", samples]) == 2
+        err = capsys.readouterr().err
+        assert message in err and "Traceback" not in err, (samples, err)
+    assert main(["calibrate", str(path), "--robot", "lwr4p", "--samples", "0:100"]) == 0
 
 
 def test_output_paths_that_cannot_be_written_are_said_before_the_work(tmp_path, capsys):

@@ -14,6 +14,7 @@ from coexist.errors import CoexistError
 
 if TYPE_CHECKING:
     from coexist.logs import JointLog
+    from coexist.robot.model import RobotModel
 
 
 def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
@@ -36,7 +37,7 @@ def cmd_check_model(args: argparse.Namespace) -> int:
     from coexist.robot.check import check_model
 
     robot = load_robot(args.robot, friction=None if args.no_friction else "default")
-    log = _load_log(args, robot.n)
+    log = _load_log(args, robot)
     res = check_model(robot, log, with_friction=not args.no_friction)
     print(
         f"{log.source}: {log.n_samples} samples, robot {robot.name}, friction "
@@ -58,7 +59,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     from coexist.robot import load_robot
 
     robot = load_robot(args.robot)
-    log = _load_log(args, robot.n)
+    log = _load_log(args, robot)
     th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
     print(
         f"{log.source}: {log.n_samples} contact-free samples, K_I = {args.gain} 1/s, "
@@ -84,7 +85,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
 
     robot = load_robot(args.robot)
     th = Thresholds.load(args.thresholds, n_joints=robot.n)
-    log = _load_log(args, robot.n)
+    log = _load_log(args, robot)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     t = log.t - log.t[0]
@@ -216,14 +217,25 @@ def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
     )
 
 
-def _load_log(args: argparse.Namespace, n_joints: int) -> JointLog:
-    """The log named on the command line, mapped with --key and cut with --samples."""
+def _load_log(args: argparse.Namespace, robot: RobotModel) -> JointLog:
+    """The log named on the command line, mapped with --key and cut with --samples, its joint
+    positions within ``robot``'s limits."""
     from coexist.logs import load_joint_log
 
-    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=n_joints)
+    log = load_joint_log(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    log.check_for(robot)  # detect's thresholds come from a file: checked here too
     if getattr(args, "samples", None):
-        a, _, b = args.samples.partition(":")
-        log = log.slice(int(a or 0), int(b or log.n_samples))
+        a, sep, b = args.samples.partition(":")
+        try:
+            start, stop = int(a or 0), int(b or log.n_samples)
+        except ValueError:
+            start = stop = -1
+        if not sep or start < 0:
+            raise CoexistError(
+                f"--samples takes START:STOP, sample indices >= 0 (e.g. 0:2000, or 500: to the "
+                f"end), got {args.samples!r}"
+            )
+        log = log.slice(start, stop)
     return log
 
 

@@ -13,11 +13,15 @@ import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.signal import savgol_filter
 
 from coexist.errors import LogError
+
+if TYPE_CHECKING:
+    from coexist.robot.model import RobotModel
 
 #: Recognised names per signal, in order of preference.
 KEY_ALIASES: dict[str, tuple[str, ...]] = {
@@ -28,6 +32,9 @@ KEY_ALIASES: dict[str, tuple[str, ...]] = {
     "tau": ("tau", "torques", "torque", "effort", "efforts", "joint_torques"),
 }
 REQUIRED = ("t", "q", "dq", "tau")
+#: How far a log's joint positions may leave the model's limits [rad] (encoder offsets, limits
+#: that are the controller's soft ones) before :meth:`JointLog.check_joint_range` refuses it.
+LIMIT_TOL_RAD = 0.1
 
 
 @dataclass(frozen=True)
@@ -65,8 +72,59 @@ class JointLog:
         """Median sample period [s]."""
         return float(np.median(np.diff(self.t)))
 
+    def check_for(self, robot: RobotModel) -> None:
+        """Raise LogError unless this log can be ``robot``'s: as many joints, positions within
+        its limits (:meth:`check_joint_range`)."""
+        if self.n_joints != robot.n:
+            raise LogError(
+                f"{self.source}: the log has {self.n_joints} joints, robot {robot.name} has "
+                f"{robot.n}"
+            )
+        self.check_joint_range(robot.q_min, robot.q_max, robot.name)
+
+    def check_joint_range(
+        self,
+        q_min: np.ndarray,
+        q_max: np.ndarray,
+        robot: str = "the robot",
+        tol: float = LIMIT_TOL_RAD,
+    ) -> None:
+        """Raise LogError where the log's positions leave ``[q_min, q_max]`` [rad] by more than
+        ``tol`` [rad] (infinite limits, a continuous joint, are not checked).
+
+        A log of another arm with as many joints, or one in degrees, would otherwise run
+        through every model and give numbers that mean nothing; the real logs of
+        ``../shared/real`` stay 0.2 rad inside their own robot's limits and leave the other
+        robot's by 1-1.8 rad.
+        """
+        lo, hi = np.asarray(q_min, dtype=float), np.asarray(q_max, dtype=float)
+        if lo.shape != (self.n_joints,) or hi.shape != (self.n_joints,):
+            raise LogError(
+                f"joint limits of shape {lo.shape}, {hi.shape} for a log of {self.n_joints} joints"
+            )
+        excess = np.maximum(self.q - hi, lo - self.q).max(axis=0)  # (n,) [rad]
+        j = int(np.argmax(excess))
+        if excess[j] > tol:
+            k = int(np.argmax(np.maximum(self.q[:, j] - hi[j], lo[j] - self.q[:, j])))
+            raise LogError(
+                f"{self.source}: joint {j + 1} reaches q = {self.q[k, j]:.3f} rad at sample {k}, "
+                f"{excess[j]:.3f} rad beyond {robot}'s limits [{lo[j]:.3f}, {hi[j]:.3f}] rad "
+                f"(tolerance {tol} rad): is the log of another robot, or in degrees?"
+            )
+
     def slice(self, start: int, stop: int) -> JointLog:
-        """Samples ``start:stop`` as a new log."""
+        """Samples ``start:stop`` as a new log (``0 <= start``, ``stop <= n_samples``, at least
+        two samples: a log of one sample has no time step).
+
+        Raises:
+            LogError: the range is out of the log or holds fewer than two samples.
+        """
+        n = self.n_samples
+        if not (0 <= start and stop <= n and stop - start >= 2):
+            raise LogError(
+                f"samples {start}:{stop} of {self.source}: need 0 <= START, STOP <= {n} (its "
+                f"samples) and STOP - START >= 2"
+            )
         s = np.s_[start:stop]
         return JointLog(
             self.t[s],

@@ -98,7 +98,12 @@ def calibrate(
     friction_compensation: bool = True,
     torque_sampling: str = "instant",
 ) -> Thresholds:
-    """Thresholds from a contact-free log (see the module docstring for the rule)."""
+    """Thresholds from a contact-free log (see the module docstring for the rule).
+
+    Raises:
+        LogError: the log cannot be ``robot``'s (joint count, positions beyond its limits).
+    """
+    log.check_for(robot)
     obs = MomentumObserver(robot, gains, friction_compensation, torque_sampling=torque_sampling)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     # the first samples are the observer's start-up transient, not the robot's

@@ -52,13 +52,12 @@ def model_torques(model: RobotModel, log: JointLog, with_friction: bool = True) 
 
 
 def check_model(model: RobotModel, log: JointLog, with_friction: bool = True) -> ModelCheck:
-    """Compare the model's inverse dynamics with the log's measured torques."""
-    if log.n_joints != model.n:
-        from coexist.errors import LogError
+    """Compare the model's inverse dynamics with the log's measured torques.
 
-        raise LogError(
-            f"{log.source}: the log has {log.n_joints} joints, robot {model.name} has {model.n}"
-        )
+    Raises:
+        LogError: the log cannot be ``model``'s (joint count, positions beyond its limits).
+    """
+    log.check_for(model)
     err = log.tau - model_torques(model, log, with_friction)
     return ModelCheck(
         rms_nm=np.sqrt(np.mean(err**2, axis=0)),
