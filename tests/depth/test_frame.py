@@ -63,3 +63,23 @@ def test_camera_pose_must_be_rigid() -> None:
     T[0, 0] = 2.0
     with pytest.raises(InputError, match="not a rigid transform"):
         Camera(K, T)
+
+
+def test_look_at_builds_a_rigid_pose_or_says_why_it_cannot() -> None:
+    from coexist.depth.camera import look_at
+
+    eye, target = np.array([2.2, 0.0, 1.6]), np.array([-0.3, 0.0, 0.45])
+    T = look_at(eye, target)
+    Camera(K, T)  # rigid
+    view = (target - eye) / np.linalg.norm(target - eye)
+    np.testing.assert_allclose(T[:3, 2], view, atol=1e-12)  # z: the optical axis
+    assert T[:3, 1] @ [0, 0, 1] < 0  # image y down: world up is -y
+    for args, words in (
+        ((eye, eye), "same point"),  # was a NaN pose and a RuntimeWarning
+        (([0, 0, 2], [0, 0, 0]), "parallel to up"),
+        ((eye, target, (0, 0, 0)), "parallel to up"),
+        (([0, np.nan, 1], target), "eye must be 3 finite"),
+        ((eye, [0, 0]), "target must be 3 finite"),
+    ):
+        with pytest.raises(InputError, match=words):
+            look_at(*args)

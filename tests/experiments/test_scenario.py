@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from coexist.errors import ConfigError
@@ -71,6 +72,14 @@ def test_builtin_paper_scenario_has_the_papers_events():
             r"cameras\[0\].pose_error: must be finite",
         ),
         ({"cameras": [{"fit_views": 0}]}, r"cameras\[0\].fit_views: must be >= 1"),
+        (
+            {"cameras": [{"eye": [1, 0, 1], "target": [1, 0, 1]}]},
+            r"cameras\[0\] \(eye, target, up\): look_at: eye and target are the same point",
+        ),
+        (
+            {"cameras": [{"eye": [0, 0, 3], "target": [0, 0, 0]}]},
+            r"cameras\[0\] \(eye, target, up\): .* parallel to up",
+        ),
         ({"cameras": [{"pose": [[1, 0, 0], [0, 1, 0]]}]}, r"cameras\[0\].pose: expected 4 rows"),
         (
             {"cameras": [{"pose": [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]}]},
@@ -248,3 +257,12 @@ def test_overrides_are_validated_before_anything_runs(tmp_path):
         with pytest.raises(InputError, match="output folder"):
             run(sc, out, duration=0.1)
     assert blocker.read_text() == "kept"
+
+
+def test_a_camera_straight_above_its_target_takes_an_up():
+    from coexist.experiments.runner import make_cameras
+
+    sc = parse_scenario({"cameras": [{"eye": [0, 0, 3], "target": [0, 0, 0], "up": [1, 0, 0]}]})
+    (cam,) = make_cameras(sc)
+    np.testing.assert_allclose(cam.pose[:3, 2], [0, 0, -1], atol=1e-12)  # looking down
+    assert cam.pose[:3, 1] @ [1, 0, 0] < 0  # the image's top towards +x

@@ -103,13 +103,31 @@ def look_at(
     target: np.ndarray | Sequence[float],
     up: tuple[float, float, float] = (0, 0, 1),
 ) -> np.ndarray:
-    """(4, 4) camera-to-world pose of a camera at ``eye`` [m] looking at ``target`` [m]."""
+    """(4, 4) camera-to-world pose of a camera at ``eye`` [m] looking at ``target`` [m], its
+    image's "up" (-y, OpenCV axes) towards ``up`` (world).
+
+    Raises:
+        InputError: non-finite or wrongly shaped points, ``eye`` at ``target`` (no viewing
+            direction), or ``up`` zero or parallel to the viewing direction.
+    """
     eye = np.asarray(eye, dtype=float)
-    z = np.asarray(target, dtype=float) - eye
-    z /= np.linalg.norm(z)
-    x = np.cross(z, np.asarray(up, dtype=float))
+    target_ = np.asarray(target, dtype=float)
+    up_ = np.asarray(up, dtype=float)
+    for name, v in (("eye", eye), ("target", target_), ("up", up_)):
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise InputError(f"look_at: {name} must be 3 finite coordinates, got {v.tolist()}")
+    z = target_ - eye
+    dist = float(np.linalg.norm(z))
+    if dist < 1e-9:
+        raise InputError(f"look_at: eye and target are the same point {eye.tolist()} [m]")
+    z /= dist
+    n_up = float(np.linalg.norm(up_))
+    x = np.cross(z, up_ / n_up) if n_up > 0 else np.zeros(3)
     if np.linalg.norm(x) < 1e-9:
-        raise InputError("look_at: the viewing direction is parallel to 'up'; choose another up")
+        raise InputError(
+            f"look_at: the viewing direction {z.round(6).tolist()} is parallel to up "
+            f"{up_.tolist()} (or up is zero); choose another up"
+        )
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     T = np.eye(4)

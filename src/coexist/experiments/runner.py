@@ -204,7 +204,7 @@ def make_cameras(sc: Scenario) -> list[Camera]:
     cams = []
     for c in sc.cameras:
         intr = KINECT_V2 if c.width is None else KINECT_V2.scaled(c.width, int(c.height or 0))
-        pose = look_at(c.eye, c.target) if c.pose is None else np.array(c.pose, dtype=float)
+        pose = look_at(c.eye, c.target, c.up) if c.pose is None else np.array(c.pose, dtype=float)
         cams.append(Camera(intr, pose, c.name))
     return cams
 

@@ -132,6 +132,8 @@ class CameraConfig:
     preset: str = "kinect_v2"
     eye: tuple[float, float, float] = (2.2, 0.0, 0.9)  # position [m]
     target: tuple[float, float, float] = (-0.2, 0.0, 0.55)  # point looked at [m]
+    # the world direction the image's top points towards (not along eye -> target) [-]
+    up: tuple[float, float, float] = (0.0, 0.0, 1.0)
     # the camera-to-world pose (4 rows of 4, OpenCV axes [m]), e.g. from `coexist fit-camera`;
     # when given, eye and target are not used
     pose: tuple[tuple[float, ...], ...] | None = None
@@ -358,6 +360,14 @@ def _validate(sc: Scenario) -> None:
                 check_rigid(np.array(c.pose, dtype=float), f"cameras[{i}].pose")
             except InputError as exc:
                 raise ConfigError(str(exc)) from exc
+        else:
+            from coexist.depth.camera import look_at
+            from coexist.errors import InputError
+
+            try:
+                look_at(c.eye, c.target, c.up)
+            except InputError as exc:  # e.g. a camera straight above its target needs an up
+                raise ConfigError(f"cameras[{i}] (eye, target, up): {exc}") from exc
         if not all(math.isfinite(v) for v in c.pose_error):
             raise ConfigError(f"cameras[{i}].pose_error: must be finite, got {c.pose_error}")
         if c.fit_views < 1:
