@@ -131,13 +131,23 @@ def cmd_demo(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from coexist.experiments.run import run
 
-    metrics = run(args.scenario, args.out, seed=args.seed, duration=args.duration)
+    progress = True if args.progress else None  # else: shown on a terminal only
+    metrics = run(
+        args.scenario, args.out, seed=args.seed, duration=args.duration, progress=progress
+    )
     keys = [k for k in metrics if "." in k]
     for k in keys:
         v = metrics[k]
         print(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
     print("states: " + " -> ".join(f"{s['state']}@{s['t']:.2f}s" for s in metrics["states"]))
     print(f"wrote {args.out}/metrics.json, log.npz, fig5.png, snapshots.png")
+    if "stopped_at_s" in metrics:
+        print(
+            f"stopped (Ctrl-C) at t = {metrics['stopped_at_s']:.2f} s: the outputs are of the "
+            "part simulated",
+            file=sys.stderr,
+        )
+        return 130  # a shell's code for an interrupted command
     return 0
 
 
@@ -273,6 +283,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--seed", type=int, help="override the scenario's seed")
     r.add_argument("--duration", type=float, help="simulate only this long [s]")
+    r.add_argument(
+        "--progress",
+        action="store_true",
+        help="show the progress bar on stderr even when it is not a terminal",
+    )
     r.set_defaults(fn=cmd_run)
 
     f = sub.add_parser(
@@ -310,6 +325,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except CoexistError as exc:
         print(f"coexist {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # (a run stopped in its loop returns its outputs instead)
+        print(f"\ncoexist {args.command}: interrupted; nothing written", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -384,3 +384,71 @@ def test_normal_force_prior_fills_only_the_unobservable_part():
     for k, a in zip(np.flatnonzero(on), added, strict=True):
         Jc = model.contact_jacobian(log["q"][k], "link3", log["point_est"][k])
         assert np.linalg.norm(Jc.T @ a) < 1e-9 * max(1.0, np.linalg.norm(a))
+
+
+class _StopAfter:
+    """A stop signal that is set from its ``n + 1``-th question on (one per control tick)."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.asked = n, 0
+
+    def is_set(self) -> bool:
+        self.asked += 1
+        return self.asked > self.n
+
+
+def test_a_stopped_run_keeps_every_tick_it_simulated(tmp_path):
+    import signal
+
+    sc = _scenario([_push("link3", 1.0, 1.6, 12.0)], 1.8)
+    before = signal.getsignal(signal.SIGINT)
+    whole = run_scenario(sc, progress=False)
+    assert whole.stopped_at_s is None
+    assert signal.getsignal(signal.SIGINT) is before  # Ctrl-C's handler given back
+    # asked before every tick but the first: 150 "no", then "yes" before tick 152
+    stopped = run_scenario(sc, progress=False, stop=_StopAfter(150))
+    t = stopped.log["t"]
+    assert len(t) == 151 and stopped.stopped_at_s == pytest.approx(t[-1])
+    for key, v in stopped.log.items():  # whole rows, the same as the full run's first ones
+        assert len(v) == 151, key
+        if key in ("q", "tau", "r", "force_est", "state"):
+            np.testing.assert_array_equal(v, whole.log[key][:151], err_msg=key)
+    metrics = run(sc, tmp_path, progress=False, stop=_StopAfter(150))
+    assert metrics["stopped_at_s"] == pytest.approx(t[-1])
+    assert "stopped_at_s" in json.loads((tmp_path / "metrics.json").read_text())
+    assert len(np.load(tmp_path / "log.npz")["t"]) == 151
+
+
+def test_ctrl_c_stops_a_run_and_writes_what_it_simulated(tmp_path):
+    import os
+    import select
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "coexist", "run", "paper", "--out", str(out), "--progress"],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        # Ctrl-C's default in the child even where the tests run with SIGINT ignored (a
+        # shell's background job, which the run would rightly leave ignored)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
+    assert proc.stderr is not None
+    seen, t0 = b"", time.monotonic()
+    # the progress bar shows the loop has begun (Ctrl-C during the set-up quits at once)
+    while b"t=  1." not in seen and time.monotonic() - t0 < 120 and proc.poll() is None:
+        if select.select([proc.stderr], [], [], 1.0)[0]:
+            seen += os.read(proc.stderr.fileno(), 4096)
+    assert b"t=  1." in seen, seen[-500:]
+    proc.send_signal(signal.SIGINT)
+    stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr[-2000:]
+    assert b"Traceback" not in stderr and b"stopped (Ctrl-C) at t =" in stderr
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert 1.0 <= metrics["stopped_at_s"] < 80.0
+    log = np.load(out / "log.npz")
+    assert log["t"][-1] == pytest.approx(metrics["stopped_at_s"])
+    assert (out / "fig5.png").stat().st_size > 10_000

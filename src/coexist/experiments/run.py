@@ -11,7 +11,7 @@ import numpy as np
 from coexist._paths import output_dir
 from coexist.experiments.metrics import compute_metrics
 from coexist.experiments.plots import plot_fig5, plot_snapshots
-from coexist.experiments.runner import RunResult, make_cameras, run_scenario
+from coexist.experiments.runner import RunResult, StopSignal, make_cameras, run_scenario
 from coexist.sim.scenario import Scenario, check_duration, load_scenario
 
 
@@ -26,6 +26,8 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
         metrics["refine_residual_std_nm"] = res.refine_residual_std.tolist()
     metrics["snapshots"] = [{"t": round(s["t"], 3), "state": s["state"]} for s in res.snapshots]
     metrics["cameras"] = res.cameras
+    if res.stopped_at_s is not None:  # Ctrl-C: the metrics are of the part simulated
+        metrics["stopped_at_s"] = res.stopped_at_s
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     log = dict(res.log)
     log["link_names"] = np.array(res.link_names)
@@ -42,8 +44,12 @@ def run(
     seed: int | None = None,
     duration: float | None = None,
     progress: bool | None = None,
+    stop: StopSignal | None = None,
 ) -> dict[str, Any]:
     """Load, simulate and write a scenario into the folder ``out``; returns the metrics.
+
+    ``stop`` (or Ctrl-C): end the run early and write what it simulated (see
+    :func:`~coexist.experiments.runner.run_scenario`; the metrics then hold ``stopped_at_s``).
 
     Raises:
         ConfigError: a bad scenario, ``seed`` or ``duration`` [s].
@@ -55,5 +61,5 @@ def run(
     if duration is not None:
         duration = check_duration(duration)
     folder = output_dir(out)
-    res = run_scenario(sc, duration=duration, progress=progress)
+    res = run_scenario(sc, duration=duration, progress=progress, stop=stop)
     return write_outputs(res, folder)

@@ -27,11 +27,13 @@ speed; wall-clock timings of each stage are measured and reported alongside.
 
 from __future__ import annotations
 
+import signal
 import sys
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import mujoco
 import numpy as np
@@ -364,6 +366,9 @@ class RunResult:
     #: per camera: the localisation's pose error against the true one, before and after the
     #: fit (``believed_cameras``)
     cameras: list[dict[str, Any]] = field(default_factory=list)
+    #: the simulated time the run was stopped at [s] (Ctrl-C, or ``stop``), its log holding
+    #: every tick until then; None: it ran its whole duration
+    stopped_at_s: float | None = None
 
 
 def _force_observer(sc: Scenario, model: RobotModel) -> MomentumObserver | None:
@@ -486,22 +491,65 @@ def _controller_config(sc: Scenario) -> ControllerConfig:
 GIL_SWITCH_INTERVAL_S = 1e-4
 
 
+class StopSignal(Protocol):
+    """What :func:`run_scenario` asks once per control tick whether to stop (e.g. a
+    ``threading.Event``)."""
+
+    def is_set(self) -> bool: ...
+
+
 def run_scenario(
     sc: Scenario,
     duration: float | None = None,
     progress: bool | None = None,
     snapshot_times: tuple[float, ...] | None = None,
+    stop: StopSignal | None = None,
 ) -> RunResult:
     """Simulate ``sc`` (optionally shortened to ``duration`` [s]) and log every signal.
 
+    ``stop``: asked before every control tick; once set the run ends there and its result
+    holds the ticks simulated (``RunResult.stopped_at_s``). Run from the main thread with
+    Python's default SIGINT handler, the first Ctrl-C does the same once the simulation loop
+    has begun, so that a long run stopped early keeps what it simulated; a second one, or one
+    during the set-up, interrupts at once (KeyboardInterrupt).
     Python's GIL switch interval is :data:`GIL_SWITCH_INTERVAL_S` while it runs (restored
     after)."""
+    ctrl_c = threading.Event()
+    flags = _AnyOf(ctrl_c, stop)
     old = sys.getswitchinterval()
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    handler = None
+    # only where Ctrl-C would raise KeyboardInterrupt: a job started with SIGINT ignored (a
+    # shell's background job) or a caller's own handler are left as they are
+    if (
+        threading.current_thread() is threading.main_thread()
+        and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    ):
+
+        def on_sigint(signum: int, frame: Any) -> None:
+            if not flags.looping:  # setting up: nothing simulated yet to keep
+                raise KeyboardInterrupt
+            ctrl_c.set()
+            signal.signal(signal.SIGINT, signal.default_int_handler)  # the next one: at once
+
+        handler = signal.signal(signal.SIGINT, on_sigint)
     try:
-        return _run_scenario(sc, duration, progress, snapshot_times)
+        return _run_scenario(sc, duration, progress, snapshot_times, flags)
     finally:
         sys.setswitchinterval(old)
+        if handler is not None:
+            signal.signal(signal.SIGINT, handler)
+
+
+class _AnyOf:
+    """Set when Ctrl-C was pressed during the loop or the caller's ``stop`` is set."""
+
+    def __init__(self, ctrl_c: threading.Event, stop: StopSignal | None) -> None:
+        self.ctrl_c, self.stop = ctrl_c, stop
+        self.looping = False  # whether the simulation loop has begun
+
+    def is_set(self) -> bool:
+        return self.ctrl_c.is_set() or (self.stop is not None and self.stop.is_set())
 
 
 def _run_scenario(
@@ -509,6 +557,7 @@ def _run_scenario(
     duration: float | None,
     progress: bool | None,
     snapshot_times: tuple[float, ...] | None,
+    stop: _AnyOf,
 ) -> RunResult:
     duration = sc.duration if duration is None else check_duration(duration)
     desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
@@ -603,7 +652,12 @@ def _run_scenario(
         state_prev = None
         s = nz(world.joint_state())
         history.append(s.t, s.q)
+        stopped_at: float | None = None
+        stop.looping = True
         for _k in range(int(round(duration / dt))):
+            if _k and stop.is_set():  # between ticks (the log keeps whole rows), after one
+                stopped_at = float(s.t)
+                break
             world.step_control_period()
             s = nz(world.joint_state())
             history.append(s.t, s.q)
@@ -806,6 +860,7 @@ def _run_scenario(
             snaps.maybe(s.t, c_link, c_pos, force, out.state)
             bar.update(s.t, out.state.value)
         wall = time.perf_counter() - t_wall
+        stop.looping = False
         bar.close()
         vision.close()
         snaps.render()
@@ -821,6 +876,7 @@ def _run_scenario(
             None if refiner is None else np.array(refiner.residual_std_nm),
             warm_up_s,
             camera_info,
+            stopped_at,
         )
     finally:
         if worker is not None:
