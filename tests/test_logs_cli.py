@@ -189,7 +189,15 @@ def test_a_log_of_another_robot_or_in_degrees_and_bad_sample_ranges_are_refused(
         assert main(["calibrate", str(path), "--robot", "lwr4p", "--samples", samples]) == 2
         err = capsys.readouterr().err
         assert message in err and "Traceback" not in err, (samples, err)
-    assert main(["calibrate", str(path), "--robot", "lwr4p", "--samples", "0:100"]) == 0
+    th = tmp_path / "th.json"
+    assert (
+        main(["calibrate", str(path), "--robot", "lwr4p", "--samples", "0:100", "--json", str(th)])
+        == 0
+    )
+    # another arm's thresholds (and torque offsets) are refused, not used
+    assert main(["detect", str(path), "--robot", "panda", "--thresholds", str(th)]) == 2
+    assert "calibrated for robot 'lwr4p', not 'panda'" in capsys.readouterr().err
+    assert main(["detect", str(path), "--robot", "lwr4p", "--thresholds", str(th)]) == 0
 
 
 def test_output_paths_that_cannot_be_written_are_said_before_the_work(tmp_path, capsys):

@@ -84,7 +84,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     from coexist.robot import load_robot
 
     robot = load_robot(args.robot)
-    th = Thresholds.load(args.thresholds, n_joints=robot.n)
+    th = Thresholds.load(args.thresholds, n_joints=robot.n, robot=robot.name)
     log = _load_log(args, robot)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)

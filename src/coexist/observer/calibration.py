@@ -63,7 +63,20 @@ class Thresholds:
         Path(path).write_text(json.dumps(self.as_dict(), indent=2))
 
     @staticmethod
-    def load(path: str | Path, n_joints: int | None = None) -> Thresholds:
+    def load(
+        path: str | Path, n_joints: int | None = None, robot: str | None = None
+    ) -> Thresholds:
+        """Thresholds saved by :meth:`save` (``coexist calibrate --json``).
+
+        Args:
+            path: the JSON file.
+            n_joints: the robot's joint count, checked when given.
+            robot: the robot's name, checked against the one they were calibrated for when
+                given: another arm's thresholds and torque offsets mean nothing for this one.
+
+        Raises:
+            ConfigError: a missing or malformed file, or thresholds of another robot.
+        """
         path = Path(path)
         if not path.is_file():
             raise ConfigError(f"thresholds file {path} does not exist (make it: coexist calibrate)")
@@ -85,6 +98,11 @@ class Thresholds:
         if n_joints is not None and th.r_low.shape != (n_joints,):
             raise ConfigError(
                 f"{path}: thresholds for {th.r_low.size} joints, robot has {n_joints}"
+            )
+        if robot is not None and th.robot != robot:
+            raise ConfigError(
+                f"{path}: thresholds calibrated for robot {th.robot!r}, not {robot!r}; make "
+                f"this robot's with coexist calibrate LOG --robot {robot} --json FILE"
             )
         return th
 
