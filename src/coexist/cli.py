@@ -156,11 +156,16 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
 
     from coexist.depth.camera import Camera, check_rigid
     from coexist.depth.camera_pose_fit import fit_camera_pose, load_pose_views
+    from coexist.logs import check_joint_range
     from coexist.robot import load_robot
 
     robot = load_robot(args.robot)
     frames = args.frames.split(",") if args.frames else None
     views = load_pose_views(args.folder, robot.n, frames, args.kind, args.intrinsics)
+    # another arm's (or degrees') qpos would only end in "the robot is out of sight"
+    check_joint_range(
+        views.qs, robot.q_min, robot.q_max, robot.name, args.folder, "view", labels=views.names
+    )
     path = Path(args.pose)
     if not path.is_file():
         raise CoexistError(f"no initial pose file {path} (a 4 x 4 text matrix)")

@@ -10,7 +10,7 @@ Savitzky-Golay differentiation.
 from __future__ import annotations
 
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -97,20 +97,7 @@ class JointLog:
         ``../shared/real`` stay 0.2 rad inside their own robot's limits and leave the other
         robot's by 1-1.8 rad.
         """
-        lo, hi = np.asarray(q_min, dtype=float), np.asarray(q_max, dtype=float)
-        if lo.shape != (self.n_joints,) or hi.shape != (self.n_joints,):
-            raise LogError(
-                f"joint limits of shape {lo.shape}, {hi.shape} for a log of {self.n_joints} joints"
-            )
-        excess = np.maximum(self.q - hi, lo - self.q).max(axis=0)  # (n,) [rad]
-        j = int(np.argmax(excess))
-        if excess[j] > tol:
-            k = int(np.argmax(np.maximum(self.q[:, j] - hi[j], lo[j] - self.q[:, j])))
-            raise LogError(
-                f"{self.source}: joint {j + 1} reaches q = {self.q[k, j]:.3f} rad at sample {k}, "
-                f"{excess[j]:.3f} rad beyond {robot}'s limits [{lo[j]:.3f}, {hi[j]:.3f}] rad "
-                f"(tolerance {tol} rad): is the log of another robot, or in degrees?"
-            )
+        check_joint_range(self.q, q_min, q_max, robot, self.source, "sample", tol)
 
     def slice(self, start: int, stop: int) -> JointLog:
         """Samples ``start:stop`` as a new log (``0 <= start``, ``stop <= n_samples``, at least
@@ -134,6 +121,38 @@ class JointLog:
             self.tau[s],
             self.ddq_derived,
             f"{self.source}[{start}:{stop}]",
+        )
+
+
+def check_joint_range(
+    q: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    robot: str,
+    source: str,
+    what: str = "sample",
+    tol: float = LIMIT_TOL_RAD,
+    labels: Sequence[str] | None = None,
+) -> None:
+    """Raise LogError where the joint positions ``q`` (N, n) [rad] leave ``[q_min, q_max]``
+    (n,) [rad] by more than ``tol`` [rad]; infinite limits (a continuous joint) are not
+    checked. ``source`` names the data and ``what`` its rows in the message (e.g. a log and
+    its samples, a folder and its views), ``labels`` (N,) the rows by name rather than index.
+    See :meth:`JointLog.check_joint_range`."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    lo, hi = np.asarray(q_min, dtype=float), np.asarray(q_max, dtype=float)
+    n = q.shape[1]
+    if lo.shape != (n,) or hi.shape != (n,):
+        raise LogError(f"joint limits of shape {lo.shape}, {hi.shape} for {n} joints")
+    excess = np.maximum(q - hi, lo - q).max(axis=0)  # (n,) [rad]
+    j = int(np.argmax(excess))
+    if excess[j] > tol:
+        k = int(np.argmax(np.maximum(q[:, j] - hi[j], lo[j] - q[:, j])))
+        row = labels[k] if labels is not None else k
+        raise LogError(
+            f"{source}: joint {j + 1} reaches q = {q[k, j]:.3f} rad at {what} {row}, "
+            f"{excess[j]:.3f} rad beyond {robot}'s limits [{lo[j]:.3f}, {hi[j]:.3f}] rad "
+            f"(tolerance {tol} rad): is it of another robot, or in degrees?"
         )
 
 

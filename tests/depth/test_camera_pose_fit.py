@@ -137,7 +137,9 @@ def test_bad_input(views: _Views) -> None:
             fit_camera_pose(r, f[:1], q[:1], g, **kwargs)  # type: ignore[arg-type]
 
 
-def test_fit_camera_command_on_a_folder_of_depth_images(views: _Views, tmp_path: Path) -> None:
+def test_fit_camera_command_on_a_folder_of_depth_images(
+    views: _Views, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     from PIL import Image
 
     k = views.true.intrinsics
@@ -164,6 +166,10 @@ def test_fit_camera_command_on_a_folder_of_depth_images(views: _Views, tmp_path:
     assert main([*argv[:-1], str(tmp_path / "no_pose.txt")]) == 2
     assert main([*argv, "--frames", "007"]) == 2
     assert main([*argv, "--kind", "mask"]) == 2  # there is no mask/ folder
+    # joint angles written in degrees: said, not fitted ("out of sight" at best)
+    np.savetxt(tmp_path / "qpos" / "001.txt", np.degrees(views.qs[1]))
+    assert main([*argv, "--frames", "000,001"]) == 2
+    assert "at view 001" in capsys.readouterr().err
 
 
 def test_load_pose_views_errors(tmp_path: Path) -> None:

@@ -63,9 +63,7 @@ class Thresholds:
         Path(path).write_text(json.dumps(self.as_dict(), indent=2))
 
     @staticmethod
-    def load(
-        path: str | Path, n_joints: int | None = None, robot: str | None = None
-    ) -> Thresholds:
+    def load(path: str | Path, n_joints: int | None = None, robot: str | None = None) -> Thresholds:
         """Thresholds saved by :meth:`save` (``coexist calibrate --json``).
 
         Args:
