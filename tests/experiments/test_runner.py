@@ -452,3 +452,18 @@ def test_ctrl_c_stops_a_run_and_writes_what_it_simulated(tmp_path):
     log = np.load(out / "log.npz")
     assert log["t"][-1] == pytest.approx(metrics["stopped_at_s"])
     assert (out / "fig5.png").stat().st_size > 10_000
+
+
+def test_a_pusher_parked_in_the_arm_is_refused():
+    sc = parse_scenario(
+        {
+            **BASE,
+            "name": "t",
+            "duration": 1.0,
+            "pushers": [
+                {**HAND, "park": [0.0, 0.0, 0.5], "pushes": [_push("link3", 2.5, 2.8, 5.0)]}
+            ],
+        }
+    )
+    with pytest.raises(ConfigError, match=r"pushers\[0\].park: .* touches the robot's .*link3"):
+        run_scenario(sc, progress=False)

@@ -29,6 +29,9 @@ def test_builtin_paper_scenario_has_the_papers_events():
     assert sc.task.speed == pytest.approx(0.2)
 
 
+PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
+
+
 @pytest.mark.parametrize(
     "data, message",
     [
@@ -36,7 +39,7 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ({"task": {"type": "circle"}}, r"task.type: 'circle' unknown; choose from"),
         ({"task": {"speed": "fast"}}, r"task.speed: expected a number, got 'fast'"),
         ({"robot": {"q0": [0, 1]}, "duration": -1}, r"duration: must be a finite time > 0"),
-        ({"duration": float("inf")}, r"duration: must be a finite time > 0 \[s\], got inf"),
+        ({"duration": float("inf")}, r"^duration: must be a finite number, got inf"),
         ({"seed": -1}, r"seed: must be an integer >= 0, got -1"),
         ({"seed": 1.5}, r"seed: expected an integer, got 1.5"),
         (
@@ -69,7 +72,7 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ),
         (
             {"cameras": [{"pose_error": [0.0, float("nan"), 0.0, 0.0, 0.0, 0.0]}]},
-            r"cameras\[0\].pose_error: must be finite",
+            r"cameras\[0\].pose_error\[1\]: must be a finite number, got nan",
         ),
         ({"cameras": [{"fit_views": 0}]}, r"cameras\[0\].fit_views: must be >= 1"),
         (
@@ -126,12 +129,25 @@ def test_builtin_paper_scenario_has_the_papers_events():
         ),
         (
             {"localization": {"refine_camera_std": float("nan")}},
-            r"localization.refine_camera_std: must be a finite length >= 0",
+            r"localization.refine_camera_std: must be a finite number, got nan",
         ),
         ({"localization": {"cell": 0.1}}, r"localization.cell: .* small against the padding"),
         (
             {"pushers": [{"name": "h", "friction": -0.5}]},
             r"pushers\[0\].friction: must be a finite coefficient >= 0",
+        ),
+        (
+            {"pushers": [{"name": "h", "stiffness": -400.0}]},
+            r"pushers\[0\].stiffness: must be > 0 \[N/m\], got -400.0",
+        ),
+        ({"pushers": [{"name": "h", "axis": [0, 0, 0]}]}, r"pushers\[0\].axis: must be a non-zero"),
+        (
+            {"pushers": [{"name": "h", "pushes": [{**PUSH, "max_force": -5.0}]}]},
+            r"pushers\[0\].pushes\[0\].max_force: must be > 0 \[N\], got -5.0",
+        ),
+        (
+            {"pushers": [{"name": "h", "pushes": [{**PUSH, "depth": float("nan")}]}]},
+            r"pushers\[0\].pushes\[0\].depth: must be a finite number, got nan",
         ),
         (
             {"observer": {"force_prior": "cone"}},

@@ -583,6 +583,16 @@ def _run_scenario(
     try:
         for p in pushers:
             p.attach(world)
+        at_start = world.contacts()
+        for i, cfg in enumerate(sc.pushers):  # a pusher parked in the arm would shove it at once
+            parked_in = sorted(
+                {c.link for c in at_start if c.other in (cfg.name, f"{cfg.name}/carriage")}
+            )
+            if parked_in:
+                raise ConfigError(
+                    f"pushers[{i}].park: parked at {list(cfg.park)} [m], {cfg.name!r} touches "
+                    f"the robot's {', '.join(parked_in)} at the start; park it clear of the arm"
+                )
         model = RobotModel(desc, base_pose=world.robot.base_pose)
         dt = world.config.fri.control_period_s
         history = JointHistory(model.n, capacity=64)

@@ -67,6 +67,8 @@ def _convert(value: Any, tp: Any, where: str) -> Any:
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
+        if not math.isfinite(value):  # TOML spells nan and inf; no key here means either
+            raise ConfigError(f"{where}: must be a finite number, got {value}")
         return float(value)
     if tp is int:
         if isinstance(value, bool) or not isinstance(value, int):
@@ -446,6 +448,19 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(
                 f"{where}.friction: must be a finite coefficient >= 0, got {p.friction}"
             )
+        for key, unit in (
+            ("mass", "kg"),
+            ("stiffness", "N/m"),
+            ("damping", "N s/m"),
+            ("max_force", "N"),
+            ("compliance", "N/m"),
+            ("contact_mass", "kg"),
+            ("contact_timeconst", "s"),
+        ):
+            if not getattr(p, key) > 0:
+                raise ConfigError(f"{where}.{key}: must be > 0 [{unit}], got {getattr(p, key)}")
+        if sum(v * v for v in p.axis) < 1e-12:
+            raise ConfigError(f"{where}.axis: must be a non-zero vector")
         last = -1.0
         for j, push in enumerate(p.pushes):
             w = f"{where}.pushes[{j}]"
@@ -460,6 +475,10 @@ def _validate(sc: Scenario) -> None:
             last = end
             if sum(v * v for v in push.direction) < 1e-12:
                 raise ConfigError(f"{w}.direction: must be a non-zero vector")
+            for key in ("max_force", "max_force_end"):
+                value = getattr(push, key)
+                if value is not None and not value > 0:
+                    raise ConfigError(f"{w}.{key}: must be > 0 [N], got {value}")
 
 
 def parse_scenario(data: dict[str, Any], source: str = "<dict>") -> Scenario:
