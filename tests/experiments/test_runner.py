@@ -467,3 +467,11 @@ def test_a_pusher_parked_in_the_arm_is_refused():
     )
     with pytest.raises(ConfigError, match=r"pushers\[0\].park: .* touches the robot's .*link3"):
         run_scenario(sc, progress=False)
+
+
+def test_a_task_out_of_range_or_of_reach_names_the_task():
+    with pytest.raises(ConfigError, match=r"task \(hexagon\): speed must be > 0"):
+        run_scenario(parse_scenario({**BASE, "task": {"speed": 0.0}}), progress=False)
+    far = parse_scenario({**BASE, "task": {"center": [3.0, 0.0, 0.5]}})
+    with pytest.raises(ConfigError, match=r"task: the path starts at \[3.0, 0.0, 0.63\] .* reach"):
+        run_scenario(far, progress=False)

@@ -194,12 +194,20 @@ def _to_world(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.
 
 
 def make_trajectory(sc: Scenario) -> Trajectory:
+    """The end-effector path of ``sc.task``.
+
+    Raises:
+        ConfigError: the path's parameters are out of range (named with ``task.``).
+    """
     task = sc.task
-    if task.type == "hexagon":
-        return Hexagon(task.center, task.radius, task.speed)
-    if task.type == "waypoints":
-        return Waypoints(task.points, task.speed, closed=task.closed)
-    return PointToPoint(task.points[0], task.points[-1], task.duration)
+    try:
+        if task.type == "hexagon":
+            return Hexagon(task.center, task.radius, task.speed)
+        if task.type == "waypoints":
+            return Waypoints(task.points, task.speed, closed=task.closed)
+        return PointToPoint(task.points[0], task.points[-1], task.duration)
+    except CoexistError as exc:  # the trajectories' own checks, without the key's name
+        raise ConfigError(f"task ({task.type}): {exc}") from exc
 
 
 def make_cameras(sc: Scenario) -> list[Camera]:
@@ -309,7 +317,16 @@ def start_posture(sc: Scenario, model: RobotModel, traj: Trajectory) -> np.ndarr
         # elbow up, arm reaching towards -x (the task side), within the limits
         base = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])[: model.n]
         guess = tuple(np.clip(base, model.q_min + 0.05, model.q_max - 0.05))
-    return position_ik(model, traj.position(0.0), np.array(guess))
+    x0 = traj.position(0.0)
+    q_guess = np.asarray(guess, dtype=float)
+    try:
+        return position_ik(model, x0, q_guess)
+    except InputError as exc:
+        raise ConfigError(
+            f"task: the path starts at {np.round(x0, 3).tolist()} [m], which robot {model.name} "
+            f"does not reach from robot.q_guess {np.round(q_guess, 3).tolist()} ({exc}); move "
+            f"the path into its workspace, or give robot.q_guess or robot.q0"
+        ) from exc
 
 
 class Progress:
