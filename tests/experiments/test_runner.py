@@ -469,9 +469,12 @@ def test_a_pusher_parked_in_the_arm_is_refused():
         run_scenario(sc, progress=False)
 
 
-def test_a_task_out_of_range_or_of_reach_names_the_task():
+def test_a_task_or_start_posture_out_of_range_or_of_reach_names_the_key():
     with pytest.raises(ConfigError, match=r"task \(hexagon\): speed must be > 0"):
         run_scenario(parse_scenario({**BASE, "task": {"speed": 0.0}}), progress=False)
+    bent = {**BASE["robot"], "q0": [0.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0]}  # joint 4 beyond 2.09
+    with pytest.raises(ConfigError, match=r"robot.q0: joint 4 \(joint4\) = 5.000 rad is outside"):
+        run_scenario(parse_scenario({**BASE, "robot": bent}), progress=False)
     far = parse_scenario({**BASE, "task": {"center": [3.0, 0.0, 0.5]}})
     with pytest.raises(ConfigError, match=r"task: the path starts at \[3.0, 0.0, 0.63\] .* reach"):
         run_scenario(far, progress=False)

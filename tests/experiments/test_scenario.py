@@ -149,6 +149,9 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
             {"pushers": [{"name": "h", "pushes": [{**PUSH, "depth": float("nan")}]}]},
             r"pushers\[0\].pushes\[0\].depth: must be a finite number, got nan",
         ),
+        ({"observer": {"gain": -5.0}}, r"observer.gain: must be a gain > 0 \[1/s\], got -5.0"),
+        ({"observer": {"calibration_s": 0.0}}, r"observer.calibration_s: must be >= 1 \[s\]"),
+        ({"noise": {"tau_std": -1.0}}, r"noise.tau_std: must be a standard deviation >= 0"),
         (
             {"observer": {"force_prior": "cone"}},
             r"observer.force_prior: 'cone' unknown; choose from none, normal",

@@ -311,7 +311,15 @@ def make_pushers(sc: Scenario, model: RobotModel) -> list[LinkPusher]:
 
 def start_posture(sc: Scenario, model: RobotModel, traj: Trajectory) -> np.ndarray:
     if sc.robot.q0 is not None:
-        return model.check_q(np.array(sc.robot.q0), "robot.q0")
+        q0 = model.check_q(np.array(sc.robot.q0), "robot.q0")
+        out = np.flatnonzero((q0 < model.q_min) | (q0 > model.q_max))
+        if out.size:
+            j = int(out[0])
+            raise ConfigError(
+                f"robot.q0: joint {j + 1} ({model.joint_names[j]}) = {q0[j]:.3f} rad is outside "
+                f"its limits [{model.q_min[j]:.3f}, {model.q_max[j]:.3f}] rad"
+            )
+        return q0
     guess = sc.robot.q_guess
     if guess is None:
         # elbow up, arm reaching towards -x (the task side), within the limits

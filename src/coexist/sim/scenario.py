@@ -376,6 +376,26 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}].fit_views: must be >= 1, got {c.fit_views}")
     if not 0 <= sc.mass_spread < 0.5:
         raise ConfigError(f"mass_spread: must be in [0, 0.5), got {sc.mass_spread}")
+    ob = sc.observer
+    if not ob.gain > 0:
+        raise ConfigError(f"observer.gain: must be a gain > 0 [1/s], got {ob.gain}")
+    if ob.thresholds is None and not ob.calibration_s >= 1.0:
+        raise ConfigError(
+            f"observer.calibration_s: must be >= 1 [s] (the contact-free stretch of the task "
+            f"the thresholds come from), got {ob.calibration_s}"
+        )
+    if ob.thresholds is not None and not all(v > 0 for v in ob.thresholds):
+        raise ConfigError(f"observer.thresholds: must be > 0 [Nm], got {list(ob.thresholds)}")
+    if not (ob.margin > 0 and ob.floor >= 0):
+        raise ConfigError(
+            f"observer.margin must be > 0 and observer.floor >= 0 [Nm], got {ob.margin}, {ob.floor}"
+        )
+    for key, unit in (("q_std", "rad"), ("dq_std", "rad/s"), ("tau_std", "Nm")):
+        if not getattr(sc.noise, key) >= 0:
+            raise ConfigError(
+                f"noise.{key}: must be a standard deviation >= 0 [{unit}], got "
+                f"{getattr(sc.noise, key)}"
+            )
     fg = sc.observer.force_gain
     if fg is not None and not (math.isfinite(fg) and fg > 0):
         raise ConfigError(f"observer.force_gain: must be a gain > 0 [1/s], got {fg}")
