@@ -150,6 +150,13 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
             r"pushers\[0\].pushes\[0\].depth: must be a finite number, got nan",
         ),
         ({"observer": {"gain": -5.0}}, r"observer.gain: must be a gain > 0 \[1/s\], got -5.0"),
+        ({"cameras": [{"width": 0, "height": 0}]}, r"cameras\[0\]: width and height must be > 0"),
+        ({"localization": {"rho": -1.0}}, r"localization.rho: must be > 0 \[m\], got -1.0"),
+        ({"localization": {"padding": -0.01}}, r"localization.padding: must be >= 0 \[m\]"),
+        (
+            {"localization": {"backend": "gpu"}},
+            r"localization.backend: 'gpu' unknown; choose from auto, numpy, numba, cuda",
+        ),
         ({"observer": {"calibration_s": 0.0}}, r"observer.calibration_s: must be >= 1 \[s\]"),
         ({"noise": {"tau_std": -1.0}}, r"noise.tau_std: must be a standard deviation >= 0"),
         (

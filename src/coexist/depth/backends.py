@@ -120,6 +120,11 @@ _LOADERS: dict[str, Callable[[], Backend]] = {
 _CACHE: dict[str, Backend] = {}
 
 
+def backend_names() -> tuple[str, ...]:
+    """Names of every registered backend, whether or not it loads here (none is loaded)."""
+    return tuple(_LOADERS)
+
+
 def available_backends() -> tuple[str, ...]:
     """Names of the backends that load on this machine."""
     out = []

@@ -350,6 +350,10 @@ def _validate(sc: Scenario) -> None:
             raise ConfigError(f"cameras[{i}]: give both width and height, or neither")
         if not c.rate_hz > 0:
             raise ConfigError(f"cameras[{i}].rate_hz: must be > 0, got {c.rate_hz}")
+        if c.width is not None and not (c.width > 0 and (c.height or 0) > 0):
+            raise ConfigError(
+                f"cameras[{i}]: width and height must be > 0 [px], got {c.width}, {c.height}"
+            )
         if c.pose is not None:
             import numpy as np
 
@@ -406,6 +410,18 @@ def _validate(sc: Scenario) -> None:
         )
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
+    if not sc.localization.rho > 0:
+        raise ConfigError(f"localization.rho: must be > 0 [m], got {sc.localization.rho}")
+    if not sc.localization.padding >= 0:
+        raise ConfigError(f"localization.padding: must be >= 0 [m], got {sc.localization.padding}")
+    from coexist.depth.backends import backend_names
+
+    backends = ("auto", *backend_names())
+    if sc.localization.backend not in backends:
+        raise ConfigError(
+            f"localization.backend: {sc.localization.backend!r} unknown; choose from "
+            f"{', '.join(backends)}"
+        )
     if sc.localization.when not in LOCALIZE_WHEN:
         raise ConfigError(
             f"localization.when: {sc.localization.when!r} unknown; choose from {LOCALIZE_WHEN}"
