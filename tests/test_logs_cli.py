@@ -194,6 +194,9 @@ def test_a_log_of_another_robot_or_in_degrees_and_bad_sample_ranges_are_refused(
         main(["calibrate", str(path), "--robot", "lwr4p", "--samples", "0:100", "--json", str(th)])
         == 0
     )
+    for bad in (["--margin", "-1"], ["--floor", "-0.5"]):  # thresholds <= 0: every sample
+        assert main(["calibrate", str(path), "--robot", "lwr4p", *bad]) == 2
+        assert "margin > 0 and floor >= 0" in capsys.readouterr().err
     # another arm's thresholds (and torque offsets) are refused, not used
     assert main(["detect", str(path), "--robot", "panda", "--thresholds", str(th)]) == 2
     assert "calibrated for robot 'lwr4p', not 'panda'" in capsys.readouterr().err

@@ -10,6 +10,7 @@ sensible threshold).
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -118,7 +119,13 @@ def calibrate(
 
     Raises:
         LogError: the log cannot be ``robot``'s (joint count, positions beyond its limits).
+        ConfigError: ``margin`` not > 0 or ``floor`` not >= 0 (thresholds at or below zero
+            would flag every sample).
     """
+    if not (math.isfinite(margin) and margin > 0 and math.isfinite(floor) and floor >= 0):
+        raise ConfigError(
+            f"calibrate needs margin > 0 and floor >= 0 [Nm], got margin {margin}, floor {floor}"
+        )
     log.check_for(robot)
     obs = MomentumObserver(robot, gains, friction_compensation, torque_sampling=torque_sampling)
     r = obs.run(log.t, log.q, log.dq, log.tau)
@@ -128,6 +135,12 @@ def calibrate(
     # r estimates tau_model - tau, so a torque offset of -mean(r) cancels the bias
     mean = r.mean(axis=0)
     rmax = np.abs(r - mean).max(axis=0)
+    if not np.all(margin * rmax + floor > 0):
+        j = int(np.argmin(margin * rmax + floor))
+        raise ConfigError(
+            f"{log.source}: joint {j + 1}'s residual never moves on this log, so its threshold "
+            f"would be 0; give floor > 0 [Nm]"
+        )
     return Thresholds(
         margin * rmax + floor,
         -mean,
