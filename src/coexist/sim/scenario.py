@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from coexist.errors import ConfigError
+from coexist.errors import ConfigError, InputError
 
 
 def _fields(cls: type) -> dict[str, dataclasses.Field[Any]]:
@@ -358,7 +358,6 @@ def _validate(sc: Scenario) -> None:
             import numpy as np
 
             from coexist.depth.camera import check_rigid
-            from coexist.errors import InputError
 
             if len(c.pose) != 4 or any(len(row) != 4 for row in c.pose):
                 raise ConfigError(f"cameras[{i}].pose: expected 4 rows of 4 numbers")
@@ -368,7 +367,6 @@ def _validate(sc: Scenario) -> None:
                 raise ConfigError(str(exc)) from exc
         else:
             from coexist.depth.camera import look_at
-            from coexist.errors import InputError
 
             try:
                 look_at(c.eye, c.target, c.up)
