@@ -28,8 +28,8 @@ def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
 
 
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
-    if path:
-        output_file(path).write_text(json.dumps(payload, indent=2))
+    if path:  # checked, its folder made, by main() before the command ran
+        Path(path).write_text(json.dumps(payload, indent=2))
 
 
 def cmd_check_model(args: argparse.Namespace) -> int:
@@ -75,7 +75,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
             f"{th.residual_std[j]:11.3f} {th.torque_offset[j]:12.3f}"
         )
     if args.json:
-        th.save(output_file(args.json))
+        th.save(args.json)
     return 0
 
 
@@ -324,8 +324,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        if getattr(args, "json", None):  # a bad output path said before the work, not after
-            output_file(args.json)
+        if getattr(args, "json", None):  # a bad output path said before the work, not after;
+            output_file(args.json)  # every command's --json is written to it as it is
         return int(args.fn(args))
     except CoexistError as exc:
         print(f"coexist {args.command}: error: {exc}", file=sys.stderr)
