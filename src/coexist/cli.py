@@ -13,6 +13,10 @@ from coexist._paths import output_file
 from coexist.errors import CoexistError
 
 if TYPE_CHECKING:
+    import numpy as np
+
+    from coexist.depth.camera_pose_fit import PoseViews
+    from coexist.depth.localizer import ContactPoint
     from coexist.logs import JointLog
     from coexist.robot.model import RobotModel
 
@@ -151,27 +155,53 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_fit_camera(args: argparse.Namespace) -> int:
-    import numpy as np
-
-    from coexist.depth.camera import Camera, check_rigid
-    from coexist.depth.camera_pose_fit import fit_camera_pose, load_pose_views
+def _read_views(
+    args: argparse.Namespace, robot: RobotModel, names: list[str] | None, kind: str | None
+) -> PoseViews:
+    """The views of ``args.folder`` (fit-camera's layout), their joint angles checked."""
+    from coexist.depth.camera_pose_fit import load_pose_views
     from coexist.logs import check_joint_range
-    from coexist.robot import load_robot
 
-    robot = load_robot(args.robot)
-    frames = args.frames.split(",") if args.frames else None
-    views = load_pose_views(args.folder, robot.n, frames, args.kind, args.intrinsics)
+    views = load_pose_views(args.folder, robot.n, names, kind, args.intrinsics)
     # another arm's (or degrees') qpos would only end in "the robot is out of sight"
     check_joint_range(
         views.qs, robot.q_min, robot.q_max, robot.name, args.folder, "view", labels=views.names
     )
+    return views
+
+
+def _read_pose(args: argparse.Namespace, what: str) -> np.ndarray:
+    """The camera-to-world pose of the file ``args.pose`` (inverted with
+    ``--camera-from-base``), checked to be a rigid transform."""
+    import numpy as np
+
+    from coexist.depth.camera import check_rigid
+
     path = Path(args.pose)
     if not path.is_file():
-        raise CoexistError(f"no initial pose file {path} (a 4 x 4 text matrix)")
-    pose = check_rigid(np.loadtxt(path), f"initial pose in {path}")
-    if args.camera_from_base:
-        pose = np.linalg.inv(pose)
+        raise CoexistError(f"no {what} file {path} (a 4 x 4 text matrix)")
+    pose = check_rigid(np.loadtxt(path), f"{what} in {path}")
+    return np.linalg.inv(pose) if args.camera_from_base else pose
+
+
+def _floats(a: np.ndarray | Sequence[float]) -> list[float | None]:
+    """``a`` flattened, as JSON numbers (None where not finite)."""
+    import numpy as np
+
+    return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
+
+
+def cmd_fit_camera(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from coexist.depth.camera import Camera
+    from coexist.depth.camera_pose_fit import fit_camera_pose
+    from coexist.robot import load_robot
+
+    robot = load_robot(args.robot)
+    frames = args.frames.split(",") if args.frames else None
+    views = _read_views(args, robot, frames, args.kind)
+    pose = _read_pose(args, "initial pose")
     fit = fit_camera_pose(
         robot,
         views.observations,
@@ -193,9 +223,6 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
     print("camera-to-world pose (OpenCV axes) [m]:")
     print(np.array2string(fit.pose, precision=6, suppress_small=True))
 
-    def floats(a: np.ndarray) -> list:
-        return [None if not np.isfinite(v) else float(v) for v in np.ravel(a)]
-
     _write_json(
         args.json,
         {
@@ -206,13 +233,78 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
             "camera_from_base": np.linalg.inv(fit.pose).tolist(),
             "cost": fit.cost,
             "initial_cost": fit.initial_cost,
-            "view_costs": floats(fit.view_costs),
-            "iou": floats(fit.iou),
-            "depth_rms_m": floats(fit.depth_rms),
+            "view_costs": _floats(fit.view_costs),
+            "iou": _floats(fit.iou),
+            "depth_rms_m": _floats(fit.depth_rms),
             "moved_m": dist,
             "moved_rad": angle,
             "evaluations": fit.evaluations,
             "seconds": fit.seconds,
+        },
+    )
+    return 0
+
+
+def _point_dict(c: ContactPoint) -> dict[str, object]:
+    return {
+        "link": c.link,
+        "position_m": [float(v) for v in c.position],
+        "distance_m": float(c.distance),
+        "surface_distance_m": float(c.surface_distance),
+        "direct_distance_m": float(c.direct_distance),
+        "pixel": [int(c.pixel[0]), int(c.pixel[1])],
+        "obstacle_position_m": [float(v) for v in c.obstacle_position],
+    }
+
+
+def cmd_localize(args: argparse.Namespace) -> int:
+    from coexist.depth.localizer import ContactLocalizer
+    from coexist.depth.recorded_views import localize_views
+    from coexist.robot import load_robot
+
+    robot = load_robot(args.robot)
+    frames = args.frames.split(",") if args.frames else None
+    background = args.background.split(",") if args.background else []
+    # the background views are read with the others (one check of names and files)
+    names = None if frames is None else list(dict.fromkeys(frames + background))
+    views = _read_views(args, robot, names, "depth")
+    pose = _read_pose(args, "camera pose")
+    links = args.links.split(",") if args.links else None
+    sizes = {k: v for k, v in (("padding", args.padding), ("rho", args.rho)) if v is not None}
+    loc = ContactLocalizer(robot, candidate_links=links, **sizes)
+    results = localize_views(loc, views, pose, background)
+    print(
+        f"{args.folder}: {len(results)} frames, robot {robot.name}, candidate links "
+        f"{', '.join(loc.candidate_links)}"
+        + (f", background from {', '.join(background)}" if background else "")
+    )
+    print(f"{'frame':>12s} {'link':>12s} {'distance [cm]':>14s} {'point [m]':>26s}  status")
+    for r in results:
+        c = r.result.contact
+        if c is None:
+            print(f"{r.name:>12s} {'-':>12s} {'-':>14s} {'-':>26s}  {r.result.status}")
+            continue
+        xyz = " ".join(f"{v:7.3f}" for v in c.position)
+        print(f"{r.name:>12s} {c.link:>12s} {c.distance * 100:14.2f} {xyz:>26s}  ok")
+    _write_json(
+        args.json,
+        {
+            "folder": str(args.folder),
+            "robot": robot.name,
+            "camera_pose": pose.tolist(),
+            "candidate_links": list(loc.candidate_links),
+            "background": background,
+            "frames": [
+                {
+                    "name": r.name,
+                    "q_rad": [float(v) for v in r.q],
+                    "status": r.result.status,
+                    "min_distance_m": _floats([r.result.min_distance])[0],
+                    "points": [_point_dict(c) for c in r.result.points],
+                    "seconds": r.result.timings.total,
+                }
+                for r in results
+            ],
         },
     )
     return 0
@@ -312,6 +404,28 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("--depth-tol", type=float, default=0.05, help="depth truncation [m]")
     f.add_argument("--json", help="write the fitted pose and figures to this file")
     f.set_defaults(fn=cmd_fit_camera)
+
+    c = sub.add_parser(
+        "localize", help="contact points in recorded depth frames of the robot (no simulator)"
+    )
+    c.add_argument("folder", help="qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt")
+    c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    c.add_argument("--pose", required=True, help="camera-to-world pose, 4 x 4 text (fit-camera)")
+    c.add_argument(
+        "--camera-from-base",
+        action="store_true",
+        help="the pose file holds the inverse (camera frame from robot base frame)",
+    )
+    c.add_argument("--frames", help="comma-separated names to localise (default: all)")
+    c.add_argument(
+        "--background", help="comma-separated names of frames with no obstacle (walls, table)"
+    )
+    c.add_argument("--links", help="comma-separated candidate links (default: the robot's)")
+    c.add_argument("--padding", type=float, help="link padding [m] (default 0.03)")
+    c.add_argument("--rho", type=float, help="surveillance cube's half-side [m] (default 0.1)")
+    c.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
+    c.add_argument("--json", help="write every frame's contact points to this file")
+    c.set_defaults(fn=cmd_localize)
 
     d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")
     d.add_argument("--out", default="out/demo", help="output folder")

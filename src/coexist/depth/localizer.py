@@ -213,7 +213,7 @@ class ContactLocalizer:
             candidate_links = tuple(cl) if cl is not None else links
         for name in candidate_links:
             if name not in links:
-                raise UnknownNameError("candidate link (with geometry)", name, links)
+                raise UnknownNameError("candidate link", name, links)  # links with geometry
         self.candidate_links = tuple(candidate_links)
         self.candidate = np.array([n in self.candidate_links for n in links], dtype=np.bool_)
         self._filtered: dict[str, FilteredFrame] = {}

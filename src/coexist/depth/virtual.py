@@ -255,6 +255,10 @@ class VirtualRenderer:
                 raise UnknownNameError("link", ln, model_links)
         default = DEFAULT_PADDING if isinstance(padding, Mapping) else float(padding)
         self.padding = {n: float(pad.get(n, default)) for n in self.link_names}
+        bad = {n: p for n, p in self.padding.items() if not 0 <= p < float("inf")}
+        if bad:  # a negative padding shrinks the link (its pixels read as obstacles), NaN
+            # removes it from the image: both silently wrong contacts
+            raise InputError(f"padding must be a finite length >= 0 [m], got {bad}")
         self.znear = float(znear)
         self.cull = bool(cull)
         padded, surface = [], []
@@ -371,7 +375,7 @@ class VirtualRenderer:
         world ``point`` [m] at configuration ``q`` [rad]; ``pose``: the link's (4, 4) world
         pose at ``q`` when the caller has it (:meth:`VirtualImage.link_pose`), else computed."""
         if link not in self._surface_tris:
-            raise UnknownNameError("link with geometry", link, self.link_names)
+            raise UnknownNameError("link", link, self.link_names)  # (with geometry)
         T = self.robot.link_pose(q, link) if pose is None else pose
         local = T[:3, :3].T @ (np.asarray(point, float) - T[:3, 3])
         fast = _fast_kernels()
