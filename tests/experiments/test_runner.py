@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from coexist.errors import ConfigError
+from coexist.errors import CoexistError, ConfigError
 from coexist.experiments.run import run
 from coexist.experiments.runner import FORCE_LEVER_TOL_M, run_scenario
 from coexist.observer import estimate_force
@@ -478,3 +478,26 @@ def test_a_task_or_start_posture_out_of_range_or_of_reach_names_the_key():
     far = parse_scenario({**BASE, "task": {"center": [3.0, 0.0, 0.5]}})
     with pytest.raises(ConfigError, match=r"task: the path starts at \[3.0, 0.0, 0.63\] .* reach"):
         run_scenario(far, progress=False)
+    # a guess of the wrong length is said as such (it read "the path ... does not reach")
+    short = {**BASE["robot"], "q_guess": [0.0, 0.5, 0.0, -1.5, 0.0, 0.9]}
+    with pytest.raises(CoexistError, match=r"robot.q_guess must have shape \(7,\)"):
+        run_scenario(parse_scenario({**BASE, "robot": short}), progress=False)
+
+
+def test_the_default_start_guess_fits_a_robot_with_more_joints() -> None:
+    # the Panda's URDF as a user gives it: 7 arm joints and 2 finger joints (0-0.04 m)
+    from coexist.experiments.runner import make_trajectory, start_posture
+    from coexist.robot import load_description
+    from coexist.robot.model import RobotModel
+    from coexist.robot.panda import example_robot_data_dir
+
+    share = example_robot_data_dir()
+    urdf = share / "robots" / "panda_description" / "urdf" / "panda.urdf"
+    robot = {"name": str(urdf), "package_dirs": [str(share.parent)]}
+    sc = parse_scenario({**BASE, "robot": robot, "task": {"center": [0.5, 0.0, 0.45]}})
+    model = RobotModel(load_description(sc.robot.name, package_dirs=sc.robot.package_dirs))
+    assert model.n == 9
+    q0 = start_posture(sc, model, make_trajectory(sc))
+    assert np.all((q0 >= model.q_min) & (q0 <= model.q_max))
+    x0 = make_trajectory(sc).position(0.0)
+    np.testing.assert_allclose(model.ee_position(q0), x0, atol=1e-4)

@@ -320,13 +320,19 @@ def start_posture(sc: Scenario, model: RobotModel, traj: Trajectory) -> np.ndarr
                 f"its limits [{model.q_min[j]:.3f}, {model.q_max[j]:.3f}] rad"
             )
         return q0
-    guess = sc.robot.q_guess
-    if guess is None:
-        # elbow up, arm reaching towards -x (the task side), within the limits
-        base = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])[: model.n]
-        guess = tuple(np.clip(base, model.q_min + 0.05, model.q_max - 0.05))
+    if sc.robot.q_guess is None:
+        # elbow up, arm reaching towards -x (the task side), within the limits; joints past
+        # the seventh (a gripper's) at the middle of their range
+        mid = (model.q_min + model.q_max) / 2
+        mid[~np.isfinite(mid)] = 0.0  # an unbounded joint
+        base = mid.copy()
+        arm = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])[: model.n]
+        base[: arm.size] = arm
+        lo, hi = np.minimum(model.q_min + 0.05, mid), np.maximum(model.q_max - 0.05, mid)
+        q_guess = np.clip(base, lo, hi)
+    else:  # its own error (a wrong length), not "the path is out of reach"
+        q_guess = model.check_q(np.asarray(sc.robot.q_guess, dtype=float), "robot.q_guess")
     x0 = traj.position(0.0)
-    q_guess = np.asarray(guess, dtype=float)
     try:
         return position_ik(model, x0, q_guess)
     except InputError as exc:
