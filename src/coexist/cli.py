@@ -31,16 +31,25 @@ def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
     return out
 
 
+def _robot(args: argparse.Namespace, **kwargs: object) -> RobotModel:
+    """The ``--robot`` model (a built-in name or a URDF/MJCF path, its ``package://`` meshes
+    looked up in the ``--package-dir`` folders); ``kwargs`` go to :class:`RobotModel`."""
+    from coexist.robot import load_description
+    from coexist.robot.model import RobotModel
+
+    desc = load_description(args.robot, package_dirs=args.package_dir)
+    return RobotModel(desc, **kwargs)  # type: ignore[arg-type]
+
+
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
     if path:  # checked, its folder made, by main() before the command ran
         Path(path).write_text(json.dumps(payload, indent=2))
 
 
 def cmd_check_model(args: argparse.Namespace) -> int:
-    from coexist.robot import load_robot
     from coexist.robot.check import check_model
 
-    robot = load_robot(args.robot, friction=None if args.no_friction else "default")
+    robot = _robot(args, friction=None if args.no_friction else "default")
     log = _load_log(args, robot)
     res = check_model(robot, log, with_friction=not args.no_friction)
     print(
@@ -60,9 +69,8 @@ def cmd_check_model(args: argparse.Namespace) -> int:
 
 def cmd_calibrate(args: argparse.Namespace) -> int:
     from coexist.observer import calibrate
-    from coexist.robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _robot(args)
     log = _load_log(args, robot)
     th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
     print(
@@ -85,9 +93,8 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
 def cmd_detect(args: argparse.Namespace) -> int:
     from coexist.observer import CollisionDetector, MomentumObserver, Thresholds, detect_events
-    from coexist.robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _robot(args)
     th = Thresholds.load(args.thresholds, n_joints=robot.n, robot=robot.name)
     log = _load_log(args, robot)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
@@ -127,7 +134,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_demo(args: argparse.Namespace) -> int:
     from coexist.sim.demo import run_demo
 
-    out = run_demo(Path(args.out), robot=args.robot, duration_s=args.duration)
+    out = run_demo(
+        Path(args.out), robot=args.robot, duration_s=args.duration, package_dirs=args.package_dir
+    )
     print(f"wrote {', '.join(str(p) for p in out)}")
     return 0
 
@@ -196,9 +205,8 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
 
     from coexist.depth.camera import Camera
     from coexist.depth.camera_pose_fit import fit_camera_pose
-    from coexist.robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _robot(args)
     frames = args.frames.split(",") if args.frames else None
     views = _read_views(args, robot, frames, args.kind)
     pose = _read_pose(args, "initial pose")
@@ -260,9 +268,8 @@ def _point_dict(c: ContactPoint) -> dict[str, object]:
 def cmd_localize(args: argparse.Namespace) -> int:
     from coexist.depth.localizer import ContactLocalizer
     from coexist.depth.recorded_views import localize_views
-    from coexist.robot import load_robot
 
-    robot = load_robot(args.robot)
+    robot = _robot(args)
     frames = args.frames.split(",") if args.frames else None
     background = args.background.split(",") if args.background else []
     # the background views are read with the others (one check of names and files)
@@ -310,10 +317,28 @@ def cmd_localize(args: argparse.Namespace) -> int:
     return 0
 
 
+def _robot_arguments(c: argparse.ArgumentParser, default: str | None = None) -> None:
+    """``--robot`` and ``--package-dir``, for every command that loads a robot."""
+    c.add_argument(
+        "--robot",
+        required=default is None,
+        default=default,
+        help="lwr4p, panda, panda_hand or a URDF/MJCF path"
+        + (f" (default {default})" if default else ""),
+    )
+    c.add_argument(
+        "--package-dir",
+        action="append",
+        default=[],
+        metavar="DIR",
+        help="a folder holding the packages of the URDF's package:// meshes; repeatable",
+    )
+
+
 def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
     """The arguments every command that reads a joint log takes."""
     c.add_argument("log", help=".npz or .csv joint log")
-    c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    _robot_arguments(c)
     c.add_argument("--json", help=json_help)
     c.add_argument(
         "--key",
@@ -391,7 +416,7 @@ def build_parser() -> argparse.ArgumentParser:
         "fit-camera", help="the camera's pose from views of the robot (depth images or masks)"
     )
     f.add_argument("folder", help="qpos/NAME.txt with mask/NAME.png or depth/NAME.png, K.txt")
-    f.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    _robot_arguments(f)
     f.add_argument("--pose", required=True, help="initial camera-to-world pose, 4 x 4 text")
     f.add_argument(
         "--camera-from-base",
@@ -409,7 +434,7 @@ def build_parser() -> argparse.ArgumentParser:
         "localize", help="contact points in recorded depth frames of the robot (no simulator)"
     )
     c.add_argument("folder", help="qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt")
-    c.add_argument("--robot", required=True, help="lwr4p, panda, panda_hand or a URDF path")
+    _robot_arguments(c)
     c.add_argument("--pose", required=True, help="camera-to-world pose, 4 x 4 text (fit-camera)")
     c.add_argument(
         "--camera-from-base",
@@ -429,7 +454,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")
     d.add_argument("--out", default="out/demo", help="output folder")
-    d.add_argument("--robot", default="lwr4p")
+    _robot_arguments(d, default="lwr4p")
     d.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
     d.set_defaults(fn=cmd_demo)
     return p

@@ -16,6 +16,21 @@ def test_demo_writes_picture_and_signals(tmp_path):
     assert data["q"].shape == (100, 7) and np.isfinite(data["tau"]).all()
 
 
+def test_demo_of_a_urdf_with_package_meshes_and_finger_joints(tmp_path, capsys):
+    # the Panda's URDF as a user has it: package:// meshes, 7 arm and 2 finger joints
+    from coexist.robot.panda import example_robot_data_dir
+
+    share = example_robot_data_dir()
+    urdf = str(share / "robots" / "panda_description" / "urdf" / "panda.urdf")
+    argv = ["demo", "--robot", urdf, "--out", str(tmp_path / "d"), "--duration", "0.2"]
+    assert main(argv) == 2  # its meshes are not found: said, with the option that finds them
+    assert "--package-dir DIR" in capsys.readouterr().err
+    assert main([*argv, "--package-dir", str(share.parent)]) == 0
+    q = np.load(tmp_path / "d" / "demo.npz")["q"]
+    assert q.shape == (40, 9) and np.isfinite(q).all()
+    assert np.all((q[0, 7:] >= 0.0) & (q[0, 7:] <= 0.04))  # the fingers within their range
+
+
 def test_kinect_depth_sees_the_robot():
     from coexist.robot import load_description
     from coexist.sim.render import Renderer

@@ -81,7 +81,8 @@ def resolve_mesh_path(filename: str, base_dir: Path | None, package_dirs: Sequen
             return path
     raise MeshError(
         f"mesh {filename!r} not found; tried: {', '.join(str(p) for p in tried) or '(nothing)'}."
-        " Pass package_dirs=[...] that contain the package folder, or fix the path."
+        " Pass package_dirs=[...] that contain the package folder (the command line's"
+        " --package-dir DIR, a scenario's robot.package_dirs), or fix the path."
     )
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -17,8 +18,16 @@ from coexist.sim.world import World
 READY_POSTURE = np.array([0.0, 0.6, 0.0, -1.2, 0.0, 0.8, 0.0])
 
 
-def run_demo(out_dir: Path, robot: str = "lwr4p", duration_s: float = 3.0) -> list[Path]:
+def run_demo(
+    out_dir: Path,
+    robot: str = "lwr4p",
+    duration_s: float = 3.0,
+    package_dirs: Sequence[str | Path] = (),
+) -> list[Path]:
     """Move the arm with smooth joint-velocity commands for ``duration_s`` [s] and draw it.
+
+    ``robot``: a built-in name or a URDF/MJCF path, its ``package://`` meshes looked up in
+    ``package_dirs``.
 
     Writes ``demo.png`` (joint positions, measured minus gravity torque, and the Kinect's colour
     and depth images at the end) and ``demo.npz`` (the joint signals) into ``out_dir``.
@@ -32,9 +41,13 @@ def run_demo(out_dir: Path, robot: str = "lwr4p", duration_s: float = 3.0) -> li
     if not (math.isfinite(duration_s) and duration_s > 0):
         raise InputError(f"duration_s: must be a finite time > 0 [s], got {duration_s}")
     output_dir(out_dir)
-    desc = load_description(robot)
+    desc = load_description(robot, package_dirs=package_dirs)
     with World(desc) as world:
-        q0 = np.clip(READY_POSTURE[: world.n], world.robot.q_min, world.robot.q_max)
+        # the arm's joints at the ready posture, any more (a gripper's) mid-range
+        lo, hi = world.robot.q_min, world.robot.q_max
+        q0 = np.where(np.isfinite(lo + hi), (lo + hi) / 2, 0.0)
+        q0[: min(world.n, READY_POSTURE.size)] = READY_POSTURE[: world.n]
+        q0 = np.clip(q0, lo, hi)
         world.reset(q0)
         steps = int(round(duration_s / world.config.fri.control_period_s))
         rng = np.random.default_rng(0)
