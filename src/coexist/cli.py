@@ -267,8 +267,9 @@ def _point_dict(c: ContactPoint) -> dict[str, object]:
 
 def cmd_localize(args: argparse.Namespace) -> int:
     from coexist.depth.localizer import ContactLocalizer
-    from coexist.depth.recorded_views import localize_views
+    from coexist.depth.recorded_views import localize_views, plot_views
 
+    plot = output_file(args.plot) if args.plot else None  # a bad path said before the work
     robot = _robot(args)
     frames = args.frames.split(",") if args.frames else None
     background = args.background.split(",") if args.background else []
@@ -293,6 +294,8 @@ def cmd_localize(args: argparse.Namespace) -> int:
             continue
         xyz = " ".join(f"{v:7.3f}" for v in c.position)
         print(f"{r.name:>12s} {c.link:>12s} {c.distance * 100:14.2f} {xyz:>26s}  ok")
+    if plot is not None:
+        print(f"wrote {plot_views(results, plot)}")
     _write_json(
         args.json,
         {
@@ -450,6 +453,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--rho", type=float, help="surveillance cube's half-side [m] (default 0.1)")
     c.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     c.add_argument("--json", help="write every frame's contact points to this file")
+    c.add_argument("--plot", help="draw every frame's obstacles and contact point (PNG)")
     c.set_defaults(fn=cmd_localize)
 
     d = sub.add_parser("demo", help="a short simulated run in the MuJoCo world, with a picture")

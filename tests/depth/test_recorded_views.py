@@ -84,7 +84,10 @@ def test_localize_command_finds_the_touch(folder: _Folder, tmp_path: Path) -> No
     out = tmp_path / "loc.json"
     argv = ["localize", str(folder.root), "--robot", "lwr4p"]
     pose = ["--pose", str(folder.root / "pose.txt")]
-    assert main([*argv, *pose, "--background", "bg0,bg1", "--json", str(out)]) == 0
+    png = tmp_path / "loc.png"
+    bg = ["--background", "bg0,bg1"]
+    assert main([*argv, *pose, *bg, "--json", str(out), "--plot", str(png)]) == 0
+    assert png.stat().st_size > 10_000  # a panel per frame
     res = json.loads(out.read_text())
     frames = {f["name"]: f for f in res["frames"]}
     assert list(frames) == ["free", "touch"]  # the background views are not localised
@@ -142,4 +145,5 @@ def test_localize_bad_input(folder: _Folder, tmp_path: Path) -> None:
     ):
         assert main([*argv, *pose, *bad]) == 2, bad
     assert main([*argv, "--pose", str(tmp_path / "none.txt")]) == 2
+    assert main([*argv, *pose, "--plot", str(tmp_path)]) == 2  # a folder, said before the work
     assert main(["localize", str(tmp_path), "--robot", "lwr4p", *pose]) == 2  # no qpos/

@@ -11,6 +11,7 @@ and the table are not taken for obstacles (:class:`~coexist.depth.filter.Backgro
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
@@ -28,6 +29,7 @@ class ViewLocalization(NamedTuple):
 
     name: str  # the frame's file stem
     q: np.ndarray  # (n,) joint angles it was taken at [rad]
+    frame: DepthFrame  # the frame, with the camera's pose
     result: Localization
 
 
@@ -80,4 +82,50 @@ def localize_views(
         virtual = [localizer.renderer.render(qs[b], camera, surface=False) for b in background]
         model = BackgroundModel.from_frames([frames[b] for b in background], virtual)
         localizer.filter_.set_background(model)
-    return tuple(ViewLocalization(n, qs[n], localizer.localize(qs[n], frames[n])) for n in todo)
+    return tuple(
+        ViewLocalization(n, qs[n], frames[n], localizer.localize(qs[n], frames[n])) for n in todo
+    )
+
+
+def plot_views(results: Sequence[ViewLocalization], path: str | Path) -> Path:
+    """One panel per frame: its depth, the obstacle pixels the filter left (red) over the
+    robot's (blue), and the contact point (a yellow circle) with its link; writes ``path``
+    (PNG) and returns it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from coexist.depth.filter import Label
+
+    if not results:
+        raise InputError("plot_views: no localisation to draw")
+    n = len(results)
+    cols = min(3, n)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.7 * rows), squeeze=False)
+    for ax in axes.ravel():
+        ax.axis("off")
+    for ax, r in zip(axes.ravel(), results, strict=False):
+        res = r.result
+        title = f"{r.name}: {res.status}"
+        d = r.frame.depth
+        valid = d[d > 0]
+        lo, hi = np.percentile(valid, [1, 99]) if valid.size else (0.0, 1.0)
+        ax.imshow(np.where(d > 0, d, hi), cmap="gray", vmin=lo, vmax=hi)  # near: dark
+        if res.distances:
+            di = res.distances[0]
+            overlay = np.zeros((*di.shape, 4))
+            overlay[di.filtered.labels == Label.ROBOT] = (0.2, 0.4, 1.0, 0.6)
+            overlay[di.filtered.labels == Label.OBSTACLE] = (1.0, 0.1, 0.1, 0.8)
+            ax.imshow(overlay)
+        c = res.contact
+        if c is not None:
+            ax.plot(*c.pixel, "o", ms=10, mfc="none", mec="yellow", mew=2)
+            title += f"\n{c.link}, d = {c.distance * 100:.1f} cm"
+        ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    out = Path(path)
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
