@@ -167,11 +167,25 @@ def cmd_run(args: argparse.Namespace) -> int:
 def _read_views(
     args: argparse.Namespace, robot: RobotModel, names: list[str] | None, kind: str | None
 ) -> PoseViews:
-    """The views of ``args.folder`` (fit-camera's layout), their joint angles checked."""
+    """The views of ``args.folder`` (fit-camera's layout), their joint angles checked; with
+    ``--log``, the angles are the log's at each view's time (``--times``)."""
     from coexist.depth.camera_pose_fit import load_pose_views
-    from coexist.logs import check_joint_range
+    from coexist.logs import check_joint_range, load_joint_positions
 
-    views = load_pose_views(args.folder, robot.n, names, kind, args.intrinsics)
+    joints = None
+    if getattr(args, "log", None):
+        t, q = load_joint_positions(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+        check_joint_range(q, robot.q_min, robot.q_max, robot.name, args.log, "sample")
+        joints = (t, q)
+    views = load_pose_views(
+        args.folder,
+        robot.n,
+        names,
+        kind,
+        args.intrinsics,
+        joints=joints,
+        times=getattr(args, "times", None),
+    )
     # another arm's (or degrees') qpos would only end in "the robot is out of sight"
     check_joint_range(
         views.qs, robot.q_min, robot.q_max, robot.name, args.folder, "view", labels=views.names
@@ -445,6 +459,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="the pose file holds the inverse (camera frame from robot base frame)",
     )
     c.add_argument("--frames", help="comma-separated names to localise (default: all)")
+    c.add_argument(
+        "--log",
+        help="a joint log (.npz/.csv, t and q): each frame's angles at its time, for qpos/",
+    )
+    c.add_argument("--times", help="with --log: lines '<name> <t [s]>' (default FOLDER/times.txt)")
+    c.add_argument(
+        "--key",
+        action="append",
+        default=[],
+        metavar="SIGNAL=NAME",
+        help="with --log: map a signal (t, q) to the log's key; repeatable",
+    )
     c.add_argument(
         "--background", help="comma-separated names of frames with no obstacle (walls, table)"
     )

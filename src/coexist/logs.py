@@ -222,6 +222,31 @@ def load_joint_log(
             the file has), inconsistent shapes, non-finite or non-increasing times.
     """
     path = Path(path)
+    t, arrays = _read_signals(path, keys, n_joints, REQUIRED)
+    derived = "ddq" not in arrays
+    ddq = differentiate(t, arrays["dq"]) if derived else arrays["ddq"]
+    return JointLog(t, arrays["q"], arrays["dq"], ddq, arrays["tau"], derived, str(path))
+
+
+def load_joint_positions(
+    path: str | Path,
+    keys: Mapping[str, str] | None = None,
+    n_joints: int | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """``(t, q)``: the times [s] (N,) and joint positions [rad] (N, n) of a log that needs
+    nothing else (e.g. to know where the robot was when a camera frame was taken); the same
+    formats, key names and checks as :func:`load_joint_log`."""
+    t, arrays = _read_signals(Path(path), keys, n_joints, ("t", "q"))
+    return t, arrays["q"]
+
+
+def _read_signals(
+    path: Path,
+    keys: Mapping[str, str] | None,
+    n_joints: int | None,
+    required: tuple[str, ...],
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The log's times and its joint signals found (``required`` ones at least), checked."""
     if not path.is_file():
         raise LogError(f"log file {path} does not exist")
     suffix = path.suffix.lower()
@@ -249,7 +274,7 @@ def load_joint_log(
             if alias in raw:
                 found[signal] = raw[alias]
                 break
-    missing = [s for s in REQUIRED if s not in found]
+    missing = [s for s in required if s not in found]
     if missing:
         raise LogError(
             f"{path}: no {', '.join(missing)} signal; the log has keys {sorted(raw)}. Map them "
@@ -258,7 +283,7 @@ def load_joint_log(
         )
     t = np.asarray(found["t"], dtype=float).reshape(-1)
     N = t.shape[0]
-    arrays = {}
+    arrays: dict[str, np.ndarray] = {}
     for s in ("q", "dq", "ddq", "tau"):
         if s not in found:
             continue
@@ -279,6 +304,4 @@ def load_joint_log(
         raise LogError(f"{path}: the log has {n} joints, the robot has {n_joints}")
     if not np.isfinite(t).all() or np.any(np.diff(t) <= 0):
         raise LogError(f"{path}: times must be finite and strictly increasing")
-    derived = "ddq" not in arrays
-    ddq = differentiate(t, arrays["dq"]) if derived else arrays["ddq"]
-    return JointLog(t, arrays["q"], arrays["dq"], ddq, arrays["tau"], derived, str(path))
+    return t, arrays

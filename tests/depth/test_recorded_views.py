@@ -22,6 +22,16 @@ from coexist.sim.sensors import SimulatedKinect
 from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, ContactTruth, World
 
 Q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])  # [rad]
+V = np.array([0.4, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])  # the logged motion [rad/s]
+T0 = 1000.0  # the log's clock at its start [s]
+#: each frame's time [s], between the log's 5 ms samples (where the nearest sample is 1.25 ms
+#: off: 0.5 mrad at 0.4 rad/s)
+TIMES = {"bg0": T0 + 0.10125, "bg1": T0 + 0.70125, "free": T0 + 0.40125, "touch": T0 + 0.20125}
+
+
+def _q(t: float) -> np.ndarray:
+    """The logged configuration at time ``t`` [s]: a straight joint-space line."""
+    return Q + (t - T0) * V
 
 
 def _hand(spec: mujoco.MjSpec) -> None:
@@ -36,7 +46,9 @@ def _hand(spec: mujoco.MjSpec) -> None:
 
 class _Folder:
     """Frames of the LWR4+ (noise on) written to a folder: ``bg0``, ``bg1`` (no obstacle, two
-    postures), ``free`` (no obstacle) and ``touch`` (the hand pressed on link 4)."""
+    postures), ``free`` (no obstacle) and ``touch`` (the hand pressed on link 4), taken at
+    ``TIMES`` while the robot moved as ``_q``, with each frame's angles in ``qpos/``, its
+    time in ``times.txt`` and the joint log (200 Hz) in ``log.npz``."""
 
     def __init__(self, root: Path) -> None:
         from PIL import Image
@@ -55,23 +67,26 @@ class _Folder:
                     Image.fromarray(mm).save(root / "depth" / f"{name}.png")
                     np.savetxt(root / "qpos" / f"{name}.txt", q)
 
-                save("bg0", Q)
-                save("bg1", Q + 0.25)
-                save("free", Q - 0.1)
-                T = world.robot.link_pose(Q, "link4")
+                for name in ("bg0", "bg1", "free"):
+                    save(name, _q(TIMES[name]))
+                qt = _q(TIMES["touch"])
+                T = world.robot.link_pose(qt, "link4")
                 side = np.cross(T[:3, 2], kinect.camera.pose[:3, 3] - T[:3, 3])
                 side /= np.linalg.norm(side)
                 world.data.mocap_pos[0] = T[:3, 3] + T[:3, :3] @ [0, 0, 0.1] + side * 0.158
                 quat = np.zeros(4)
                 mujoco.mju_quatZ2Vec(quat, side)
                 world.data.mocap_quat[0] = quat
-                save("touch", Q)
+                save("touch", qt)
                 self.truth: list[ContactTruth] = world.contacts()
         finally:
             world.close()
         np.savetxt(root / "K.txt", self.camera.intrinsics.matrix)
         np.savetxt(root / "pose.txt", self.camera.pose)
         np.savetxt(root / "camera_from_base.txt", np.linalg.inv(self.camera.pose))
+        (root / "times.txt").write_text("".join(f"{n} {t!r}\n" for n, t in TIMES.items()))
+        t = T0 + np.arange(0.0, 1.0, 0.005)
+        np.savez(root / "log.npz", t=t, q=np.array([_q(ti) for ti in t]))
 
 
 @pytest.fixture(scope="module")
@@ -107,16 +122,47 @@ def test_localize_command_finds_the_touch(folder: _Folder, tmp_path: Path) -> No
     np.testing.assert_allclose(again["position_m"], touch["position_m"], atol=0.005)
 
 
-def test_localize_views_matches_the_in_memory_frame(folder: _Folder) -> None:
-    # the folder's uint16 millimetres against the float frame the camera gave: the same point
+def test_localize_views_gives_the_point_and_its_jacobian(folder: _Folder) -> None:
     robot = load_description("lwr4p")
     views = load_pose_views(folder.root, 7, ["touch"], "depth")
     loc = ContactLocalizer(robot)
     (r,) = localize_views(loc, views, folder.camera.pose)
-    assert r.name == "touch" and np.array_equal(r.q, Q)
+    qt = np.loadtxt(folder.root / "qpos" / "touch.txt")
+    assert r.name == "touch" and np.array_equal(r.q, qt) and r.frame.t == 0.0  # no times
     c = r.result.contact
     assert c is not None and c.link == "link4"
-    assert np.allclose(c.jacobian, loc.robot.contact_jacobian(Q, "link4", c.position))
+    assert np.allclose(c.jacobian, loc.robot.contact_jacobian(qt, "link4", c.position))
+
+
+def test_localize_with_a_joint_log_takes_the_angles_at_each_frames_time(
+    folder: _Folder, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # no qpos/: the log's angles at each frame's time, interpolated between its samples
+    logged = tmp_path / "views"
+    logged.mkdir()
+    for f in ("depth", "K.txt", "times.txt", "pose.txt"):
+        (logged / f).symlink_to(folder.root / f)
+    out = tmp_path / "log.json"
+    argv = ["localize", str(logged), "--robot", "lwr4p", "--pose", str(logged / "pose.txt")]
+    log = ["--log", str(folder.root / "log.npz")]
+    assert main([*argv, *log, "--background", "bg0,bg1", "--json", str(out)]) == 0
+    frames = {f["name"]: f for f in json.loads(out.read_text())["frames"]}
+    for name in ("free", "touch"):
+        np.testing.assert_allclose(frames[name]["q_rad"], _q(TIMES[name]), atol=1e-12)
+    touch = frames["touch"]["points"][0]
+    assert touch["link"] == "link4"
+    err = min(np.linalg.norm(np.array(touch["position_m"]) - t.position) for t in folder.truth)
+    assert err < 0.02
+    assert frames["free"]["points"] == []
+    # a frame outside the log: said, with the frame's name and time
+    (tmp_path / "late.txt").write_text(f"touch {T0 + 5.0}\n")
+    assert main([*argv, *log, "--times", str(tmp_path / "late.txt")]) == 2
+    assert "view touch at t = 1005.0 s" in capsys.readouterr().err
+    (tmp_path / "bad.txt").write_text("touch soon\n")
+    assert main([*argv, *log, "--times", str(tmp_path / "bad.txt")]) == 2
+    assert "bad.txt:1: expected '<name> <t [s]>'" in capsys.readouterr().err
+    assert main([*argv]) == 2  # neither qpos/ nor a log
+    assert main([*argv, "--log", str(tmp_path / "none.npz")]) == 2
 
 
 def test_localize_bad_input(folder: _Folder, tmp_path: Path) -> None:

@@ -33,8 +33,9 @@ import numpy as np
 from coexist.depth.backends import Backend
 from coexist.depth.camera import Camera, Intrinsics
 from coexist.depth.frame import DepthFrame
+from coexist.depth.sync import JointHistory
 from coexist.depth.virtual import VirtualRenderer
-from coexist.errors import InputError
+from coexist.errors import InputError, StaleDataError
 from coexist.robot.description import LinkGeometry, RobotDescription
 from coexist.robot.model import RobotModel
 
@@ -349,6 +350,7 @@ class PoseViews(NamedTuple):
     observations: tuple[DepthFrame | np.ndarray, ...]  # depth frames or (H, W) bool masks
     qs: np.ndarray  # (N, n) [rad]
     intrinsics: Intrinsics
+    times: np.ndarray | None = None  # (N,) each view's time [s] (from times.txt), or None
 
 
 def _read_png(path: Path) -> np.ndarray:
@@ -368,6 +370,8 @@ def load_pose_views(
     intrinsics: str | Path | None = None,
     near: float = 0.1,
     far: float = 10.0,
+    joints: tuple[np.ndarray, np.ndarray] | None = None,
+    times: str | Path | None = None,
 ) -> PoseViews:
     """Views of the robot from a folder, for :func:`fit_camera_pose`.
 
@@ -375,7 +379,10 @@ def load_pose_views(
     first ``n_joints`` values are used; gripper values may follow), and for the same names
     ``mask/<name>.png`` (robot where non-zero) or ``depth/<name>.png`` (uint16 [mm]) or
     ``depth/<name>.npy`` (float [m]); 0 means no data. ``K.txt`` holds the (3, 3) camera
-    matrix [px] (or ``intrinsics`` names the file).
+    matrix [px] (or ``intrinsics`` names the file). With ``joints``, a joint log's
+    ``(t, q)``, the angles are instead the log's at each view's time, linearly interpolated
+    (:class:`~coexist.depth.sync.JointHistory`): ``times.txt`` (or the file ``times``) holds a
+    line ``<name> <t>`` per view, ``t`` [s] on the log's clock; no ``qpos/`` is needed.
 
     Args:
         folder: the folder.
@@ -395,22 +402,31 @@ def load_pose_views(
         kind = "depth" if (root / "depth").is_dir() else "mask"
     if kind not in ("mask", "depth"):
         raise InputError(f"kind must be 'mask' or 'depth', got {kind!r}")
-    for sub in ("qpos", kind):
+    for sub in ("qpos", kind) if joints is None else (kind,):
         if not (root / sub).is_dir():
             raise InputError(
                 f"{root} has no {sub}/ folder; it has: {sorted(p.name for p in root.iterdir())}"
             )
     images = {p.stem: p for p in sorted((root / kind).iterdir()) if p.suffix in (".png", ".npy")}
-    joints = {p.stem: p for p in sorted((root / "qpos").glob("*.txt"))}
-    names = sorted(set(images) & set(joints)) if frames is None else list(frames)
+    if joints is None:
+        qfiles = {p.stem: p for p in sorted((root / "qpos").glob("*.txt"))}
+        stamps: dict[str, float] = {}
+        other = "qpos/{}.txt"
+    else:
+        qfiles = {}
+        stamps = _read_times(Path(times) if times is not None else root / "times.txt")
+        other = f"a line in {Path(times).name if times is not None else 'times.txt'} for {{}}"
+    known = qfiles if joints is None else stamps
+    both = sorted(set(images) & set(known))
+    names = both if frames is None else list(frames)
     for name in names:
-        if name not in images or name not in joints:
+        if name not in images or name not in known:
             raise InputError(
-                f"no {kind}/{name}.png|.npy and qpos/{name}.txt pair in {root}; names with "
-                f"both: {', '.join(sorted(set(images) & set(joints))) or '(none)'}"
+                f"no {kind}/{name}.png|.npy and {other.format(name)} in {root}; names with "
+                f"both: {', '.join(both) or '(none)'}"
             )
     if not names:
-        raise InputError(f"{root}: no name has both qpos/<name>.txt and {kind}/<name>.png")
+        raise InputError(f"{root}: no name has both {other.format('<name>')} and {kind}/<name>.png")
     kfile = Path(intrinsics) if intrinsics is not None else root / "K.txt"
     if not kfile.is_file():
         raise InputError(f"no camera matrix file {kfile} (a 3 x 3 text matrix [px])")
@@ -418,10 +434,19 @@ def load_pose_views(
     if K.shape != (3, 3):
         raise InputError(f"{kfile}: expected a 3 x 3 camera matrix, got shape {K.shape}")
     qs, raw = [], []
+    history = None if joints is None else _history(joints, n_joints)
     for name in names:
-        q = np.loadtxt(joints[name]).reshape(-1)
-        if len(q) < n_joints:
-            raise InputError(f"{joints[name]}: {len(q)} values, the robot has {n_joints} joints")
+        if history is None:
+            q = np.loadtxt(qfiles[name]).reshape(-1)
+            if len(q) < n_joints:
+                raise InputError(
+                    f"{qfiles[name]}: {len(q)} values, the robot has {n_joints} joints"
+                )
+        else:
+            try:
+                q = history.at(stamps[name])
+            except StaleDataError as exc:
+                raise InputError(f"view {name} at t = {stamps[name]} s: {exc}") from exc
         qs.append(q[:n_joints])
         path = images[name]
         raw.append(np.load(path) if path.suffix == ".npy" else _read_png(path))
@@ -433,4 +458,40 @@ def load_pose_views(
         if img.ndim != 2:
             raise InputError(f"{kind}/{name}: expected a one-channel image, got shape {img.shape}")
         obs.append(DepthFrame(0.0, img, cam) if kind == "depth" else img != 0)
-    return PoseViews(tuple(names), tuple(obs), np.array(qs), k)
+    ts = None if joints is None else np.array([stamps[n] for n in names])
+    return PoseViews(tuple(names), tuple(obs), np.array(qs), k, ts)
+
+
+def _read_times(path: Path) -> dict[str, float]:
+    """``name -> t`` [s] from a file of ``<name> <t>`` lines (``#`` starts a comment)."""
+    if not path.is_file():
+        raise InputError(f"no frame times file {path} (a line '<name> <t [s]>' per frame)")
+    out: dict[str, float] = {}
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        fields = line.split("#", 1)[0].split()
+        if not fields:
+            continue
+        try:
+            if len(fields) != 2:
+                raise ValueError
+            name, t = fields[0], float(fields[1])
+        except ValueError:
+            raise InputError(f"{path}:{i}: expected '<name> <t [s]>', got {line!r}") from None
+        if not np.isfinite(t):
+            raise InputError(f"{path}:{i}: time {fields[1]!r} is not finite")
+        out[name] = t
+    return out
+
+
+def _history(joints: tuple[np.ndarray, np.ndarray], n_joints: int) -> JointHistory:
+    """A :class:`JointHistory` holding the whole log ``(t, q)`` (no lead past its end)."""
+    t, q = (np.asarray(a, dtype=float) for a in joints)
+    if q.ndim != 2 or q.shape[0] != t.shape[0] or q.shape[1] < n_joints or t.size < 2:
+        raise InputError(
+            f"joints must be a log's (t (N,), q (N, >= {n_joints})) with N >= 2, got shapes "
+            f"{t.shape}, {q.shape}"
+        )
+    history = JointHistory(q.shape[1], capacity=t.size, max_lead=0.0)
+    for ti, qi in zip(t, q, strict=True):
+        history.append(ti, qi)
+    return history

@@ -2,10 +2,13 @@
 
 The frames come as :func:`~coexist.depth.camera_pose_fit.load_pose_views` reads them (the
 ``coexist fit-camera`` layout: ``qpos/<name>.txt``, ``depth/<name>.png`` in uint16 [mm] or
-``.npy`` in float [m], ``K.txt``), each with the joint angles the robot had when it was taken,
-and the camera's pose in the robot's world (what ``fit-camera`` finds). Frames of the scene
-without obstacles (the robot may be in them) can be named as the background, so that walls
-and the table are not taken for obstacles (:class:`~coexist.depth.filter.BackgroundModel`).
+``.npy`` in float [m], ``K.txt``), each with the joint angles the robot had when it was taken
+(from ``qpos/``, or from a joint log at the frame's time in ``times.txt``: the robot is
+removed from each frame where it was when the frame was taken, not where it was at the
+nearest log sample), and the camera's pose in the robot's world (what ``fit-camera`` finds).
+Frames of the scene without obstacles (the robot may be in them) can be named as the
+background, so that walls and the table are not taken for obstacles
+(:class:`~coexist.depth.filter.BackgroundModel`).
 """
 
 from __future__ import annotations
@@ -64,9 +67,10 @@ def localize_views(
     if len(views.qs) != len(views.names):
         raise InputError(f"{len(views.names)} views but {len(views.qs)} joint vectors")
     camera = Camera(views.intrinsics, check_rigid(camera_pose, "camera pose"), camera_name)
+    times = views.times if views.times is not None else np.zeros(len(views.names))
     frames = {
-        name: DepthFrame(0.0, obs.depth, camera)
-        for name, obs in zip(views.names, views.observations, strict=True)
+        name: DepthFrame(float(t), obs.depth, camera)
+        for name, obs, t in zip(views.names, views.observations, times, strict=True)
         if isinstance(obs, DepthFrame)
     }
     qs = dict(zip(views.names, np.asarray(views.qs, dtype=float), strict=True))
