@@ -173,7 +173,7 @@ def _read_views(
     from coexist.logs import check_joint_range, load_joint_positions
 
     joints = None
-    if getattr(args, "log", None):
+    if args.log:
         t, q = load_joint_positions(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
         check_joint_range(q, robot.q_min, robot.q_max, robot.name, args.log, "sample")
         joints = (t, q)
@@ -184,7 +184,7 @@ def _read_views(
         kind,
         args.intrinsics,
         joints=joints,
-        times=getattr(args, "times", None),
+        times=args.times,
     )
     # another arm's (or degrees') qpos would only end in "the robot is out of sight"
     check_joint_range(
@@ -352,6 +352,22 @@ def _robot_arguments(c: argparse.ArgumentParser, default: str | None = None) -> 
     )
 
 
+def _joint_log_arguments(c: argparse.ArgumentParser) -> None:
+    """``--log``, ``--times``, ``--key``: a folder's views' angles from a joint log."""
+    c.add_argument(
+        "--log",
+        help="a joint log (.npz/.csv, t and q): each frame's angles at its time, for qpos/",
+    )
+    c.add_argument("--times", help="with --log: lines '<name> <t [s]>' (default FOLDER/times.txt)")
+    c.add_argument(
+        "--key",
+        action="append",
+        default=[],
+        metavar="SIGNAL=NAME",
+        help="with --log: map a signal (t, q) to the log's key; repeatable",
+    )
+
+
 def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
     """The arguments every command that reads a joint log takes."""
     c.add_argument("log", help=".npz or .csv joint log")
@@ -441,6 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the pose file holds the inverse (camera frame from robot base frame)",
     )
     f.add_argument("--frames", help="comma-separated names to use (default: all)")
+    _joint_log_arguments(f)
     f.add_argument("--kind", choices=("mask", "depth"), help="default: depth when present")
     f.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     f.add_argument("--depth-tol", type=float, default=0.05, help="depth truncation [m]")
@@ -459,18 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="the pose file holds the inverse (camera frame from robot base frame)",
     )
     c.add_argument("--frames", help="comma-separated names to localise (default: all)")
-    c.add_argument(
-        "--log",
-        help="a joint log (.npz/.csv, t and q): each frame's angles at its time, for qpos/",
-    )
-    c.add_argument("--times", help="with --log: lines '<name> <t [s]>' (default FOLDER/times.txt)")
-    c.add_argument(
-        "--key",
-        action="append",
-        default=[],
-        metavar="SIGNAL=NAME",
-        help="with --log: map a signal (t, q) to the log's key; repeatable",
-    )
+    _joint_log_arguments(c)
     c.add_argument(
         "--background", help="comma-separated names of frames with no obstacle (walls, table)"
     )

@@ -163,6 +163,23 @@ def test_localize_with_a_joint_log_takes_the_angles_at_each_frames_time(
     assert "bad.txt:1: expected '<name> <t [s]>'" in capsys.readouterr().err
     assert main([*argv]) == 2  # neither qpos/ nor a log
     assert main([*argv, "--log", str(tmp_path / "none.npz")]) == 2
+    # fit-camera reads the same folder and log: the pose from 2 cm and 0.8 degrees off
+    from coexist.depth.camera_pose_fit import perturb_pose
+
+    guess = perturb_pose(folder.camera.pose, np.array([0.01, -0.01, 0.0, 0.02, 0.0, 0.0]))
+    np.savetxt(tmp_path / "guess.txt", guess)
+    fit = tmp_path / "fit.json"
+    fit_argv = [
+        "fit-camera",
+        str(logged),
+        "--robot",
+        "lwr4p",
+        "--pose",
+        str(tmp_path / "guess.txt"),
+    ]
+    assert main([*fit_argv, *log, "--frames", "bg0,bg1", "--json", str(fit)]) == 0
+    pose = np.array(json.loads(fit.read_text())["pose"])
+    assert np.linalg.norm(pose[:3, 3] - folder.camera.pose[:3, 3]) < 0.005  # [m]
 
 
 def test_localize_bad_input(folder: _Folder, tmp_path: Path) -> None:
