@@ -86,8 +86,10 @@ def localize_views(
         virtual = [localizer.renderer.render(qs[b], camera, surface=False) for b in background]
         model = BackgroundModel.from_frames([frames[b] for b in background], virtual)
         localizer.filter_.set_background(model)
+    # q_frames: each frame at its own angles, whatever history the localizer may hold
     return tuple(
-        ViewLocalization(n, qs[n], frames[n], localizer.localize(qs[n], frames[n])) for n in todo
+        ViewLocalization(n, qs[n], frames[n], localizer.localize(qs[n], frames[n], qs[n]))
+        for n in todo
     )
 
 
