@@ -352,8 +352,21 @@ def _robot_arguments(c: argparse.ArgumentParser, default: str | None = None) -> 
     )
 
 
-def _joint_log_arguments(c: argparse.ArgumentParser) -> None:
-    """``--log``, ``--times``, ``--key``: a folder's views' angles from a joint log."""
+def _view_arguments(
+    c: argparse.ArgumentParser, folder_help: str, pose_help: str, frames_help: str
+) -> None:
+    """The arguments of the commands that read a folder of views of the robot: the folder, the
+    robot, the camera pose, the frames, and a joint log for the views' angles (``--log``,
+    ``--times``, ``--key``)."""
+    c.add_argument("folder", help=folder_help)
+    _robot_arguments(c)
+    c.add_argument("--pose", required=True, help=pose_help)
+    c.add_argument(
+        "--camera-from-base",
+        action="store_true",
+        help="the pose file holds the inverse (camera frame from robot base frame)",
+    )
+    c.add_argument("--frames", help=frames_help)
     c.add_argument(
         "--log",
         help="a joint log (.npz/.csv, t and q): each frame's angles at its time, for qpos/",
@@ -448,16 +461,12 @@ def build_parser() -> argparse.ArgumentParser:
     f = sub.add_parser(
         "fit-camera", help="the camera's pose from views of the robot (depth images or masks)"
     )
-    f.add_argument("folder", help="qpos/NAME.txt with mask/NAME.png or depth/NAME.png, K.txt")
-    _robot_arguments(f)
-    f.add_argument("--pose", required=True, help="initial camera-to-world pose, 4 x 4 text")
-    f.add_argument(
-        "--camera-from-base",
-        action="store_true",
-        help="the pose file holds the inverse (camera frame from robot base frame)",
+    _view_arguments(
+        f,
+        "qpos/NAME.txt with mask/NAME.png or depth/NAME.png, K.txt",
+        "initial camera-to-world pose, 4 x 4 text",
+        "comma-separated names to use (default: all)",
     )
-    f.add_argument("--frames", help="comma-separated names to use (default: all)")
-    _joint_log_arguments(f)
     f.add_argument("--kind", choices=("mask", "depth"), help="default: depth when present")
     f.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     f.add_argument("--depth-tol", type=float, default=0.05, help="depth truncation [m]")
@@ -467,16 +476,12 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser(
         "localize", help="contact points in recorded depth frames of the robot (no simulator)"
     )
-    c.add_argument("folder", help="qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt")
-    _robot_arguments(c)
-    c.add_argument("--pose", required=True, help="camera-to-world pose, 4 x 4 text (fit-camera)")
-    c.add_argument(
-        "--camera-from-base",
-        action="store_true",
-        help="the pose file holds the inverse (camera frame from robot base frame)",
+    _view_arguments(
+        c,
+        "qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt",
+        "camera-to-world pose, 4 x 4 text (what fit-camera writes)",
+        "comma-separated names to localise (default: all)",
     )
-    c.add_argument("--frames", help="comma-separated names to localise (default: all)")
-    _joint_log_arguments(c)
     c.add_argument(
         "--background", help="comma-separated names of frames with no obstacle (walls, table)"
     )

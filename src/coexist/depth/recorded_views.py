@@ -97,22 +97,14 @@ def plot_views(results: Sequence[ViewLocalization], path: str | Path) -> Path:
     """One panel per frame: its depth, the obstacle pixels the filter left (red) over the
     robot's (blue), and the contact point (a yellow circle) with its link; writes ``path``
     (PNG) and returns it."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    from coexist._plotting import panel_grid, pyplot
     from coexist.depth.filter import Label
 
     if not results:
         raise InputError("plot_views: no localisation to draw")
-    n = len(results)
-    cols = min(3, n)
-    rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.7 * rows), squeeze=False)
-    for ax in axes.ravel():
-        ax.axis("off")
-    for ax, r in zip(axes.ravel(), results, strict=False):
+    plt = pyplot()
+    fig, axes = panel_grid(len(results))
+    for ax, r in zip(axes, results, strict=True):
         res = r.result
         title = f"{r.name}: {res.status}"
         d = r.frame.depth

@@ -7,25 +7,17 @@ from typing import Any
 
 import numpy as np
 
+from coexist._plotting import panel_grid, pyplot
 from coexist.control.contact_controller import ControlState
 from coexist.depth.camera import Camera
 
 STATE_NAMES = [s.value for s in ControlState]
 
 
-def _plt() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def plot_fig5(log: dict[str, np.ndarray], path: Path, title: str = "") -> Path:
     """End-effector position (and desired), contact force (estimated, and true dashed),
     admittance error, and the controller state, like the paper's Fig. 5."""
-    plt = _plt()
+    plt = pyplot()
     t = log["t"]
     fig, ax = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
     colors = ["tab:red", "tab:green", "tab:blue"]
@@ -62,14 +54,9 @@ def plot_snapshots(snaps: list[dict[str, Any]], camera: Camera, path: Path) -> P
     """Camera images at chosen moments with the contact point (circle) and force (arrow)."""
     if not snaps:
         return None
-    plt = _plt()
-    n = len(snaps)
-    cols = min(3, n)
-    rows = (n + cols - 1) // cols
-    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.7 * rows), squeeze=False)
-    for ax in axes.ravel():
-        ax.axis("off")
-    for ax, s in zip(axes.ravel(), snaps, strict=False):
+    plt = pyplot()
+    fig, axes = panel_grid(len(snaps))
+    for ax, s in zip(axes, snaps, strict=True):
         ax.imshow(s["rgb"])
         label = f"t = {s['t']:.2f} s, {s['state']}"
         if s["point"] is not None:

@@ -32,10 +32,9 @@ def run_demo(
     Writes ``demo.png`` (joint positions, measured minus gravity torque, and the Kinect's colour
     and depth images at the end) and ``demo.npz`` (the joint signals) into ``out_dir``.
     """
-    import matplotlib
+    from coexist._plotting import pyplot
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    plt = pyplot()
 
     duration_s = float(duration_s)
     if not (math.isfinite(duration_s) and duration_s > 0):
