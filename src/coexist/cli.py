@@ -296,7 +296,7 @@ def cmd_localize(args: argparse.Namespace) -> int:
     loc = ContactLocalizer(robot, candidate_links=links, **sizes)
     results = localize_views(loc, views, pose, background)
     print(
-        f"{args.folder}: {len(results)} frames, robot {robot.name}, candidate links "
+        f"{args.folder}: {len(results)} frame(s), robot {robot.name}, candidate links "
         f"{', '.join(loc.candidate_links)}"
         + (f", background from {', '.join(background)}" if background else "")
     )

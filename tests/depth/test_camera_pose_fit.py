@@ -190,6 +190,10 @@ def test_load_pose_views_errors(tmp_path: Path) -> None:
         load_pose_views(tmp_path, 7)
     views = load_pose_views(tmp_path, 5)
     assert views.intrinsics.shape == (4, 6) and views.observations[0].dtype == np.bool_
+    np.savetxt(tmp_path / "qpos" / "b.txt", np.zeros(5))
+    np.save(tmp_path / "mask" / "b.npy", np.ones((4, 5), bool))
+    with pytest.raises(InputError, match="mask/b: 5x4 px, but mask/a is 6x4"):
+        load_pose_views(tmp_path, 5)
 
 
 def test_perturb_pose_turns_about_the_pivot() -> None:

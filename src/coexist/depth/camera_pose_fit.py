@@ -457,6 +457,11 @@ def load_pose_views(
     for name, img in zip(names, raw, strict=True):
         if img.ndim != 2:
             raise InputError(f"{kind}/{name}: expected a one-channel image, got shape {img.shape}")
+        if img.shape != (h, w):
+            raise InputError(
+                f"{kind}/{name}: {img.shape[1]}x{img.shape[0]} px, but {kind}/{names[0]} is "
+                f"{w}x{h}: every view must come from the same camera"
+            )
         obs.append(DepthFrame(0.0, img, cam) if kind == "depth" else img != 0)
     ts = None if joints is None else np.array([stamps[n] for n in names])
     return PoseViews(tuple(names), tuple(obs), np.array(qs), k, ts)
