@@ -194,6 +194,13 @@ def test_load_pose_views_errors(tmp_path: Path) -> None:
     np.save(tmp_path / "mask" / "b.npy", np.ones((4, 5), bool))
     with pytest.raises(InputError, match="mask/b: 5x4 px, but mask/a is 6x4"):
         load_pose_views(tmp_path, 5)
+    (tmp_path / "depth").mkdir()
+    np.save(tmp_path / "depth" / "a.npy", np.ones((4, 6), np.int8))
+    with pytest.raises(InputError, match="depth/a: .* has dtype int8"):
+        load_pose_views(tmp_path, 5, ["a"], "depth")
+    np.savetxt(tmp_path / "qpos" / "a.txt", [0.0, np.nan, 0.0, 0.0, 0.0])
+    with pytest.raises(InputError, match="a.txt: joint angles not finite"):
+        load_pose_views(tmp_path, 5, ["a"])
 
 
 def test_perturb_pose_turns_about_the_pivot() -> None:

@@ -442,6 +442,8 @@ def load_pose_views(
                 raise InputError(
                     f"{qfiles[name]}: {len(q)} values, the robot has {n_joints} joints"
                 )
+            if not np.isfinite(q[:n_joints]).all():
+                raise InputError(f"{qfiles[name]}: joint angles not finite: {q.tolist()}")
         else:
             try:
                 q = history.at(stamps[name])
@@ -462,7 +464,10 @@ def load_pose_views(
                 f"{kind}/{name}: {img.shape[1]}x{img.shape[0]} px, but {kind}/{names[0]} is "
                 f"{w}x{h}: every view must come from the same camera"
             )
-        obs.append(DepthFrame(0.0, img, cam) if kind == "depth" else img != 0)
+        try:
+            obs.append(DepthFrame(0.0, img, cam) if kind == "depth" else img != 0)
+        except InputError as exc:  # a dtype that is not depth: said with the file's name
+            raise InputError(f"{kind}/{name}: {exc}") from exc
     ts = None if joints is None else np.array([stamps[n] for n in names])
     return PoseViews(tuple(names), tuple(obs), np.array(qs), k, ts)
 
