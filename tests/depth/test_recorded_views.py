@@ -161,6 +161,9 @@ def test_localize_with_a_joint_log_takes_the_angles_at_each_frames_time(
     (tmp_path / "bad.txt").write_text("touch soon\n")
     assert main([*argv, *log, "--times", str(tmp_path / "bad.txt")]) == 2
     assert "bad.txt:1: expected '<name> <t [s]>'" in capsys.readouterr().err
+    (tmp_path / "twice.txt").write_text("touch 1000.2\n# again\ntouch 1000.3\n")
+    assert main([*argv, *log, "--times", str(tmp_path / "twice.txt")]) == 2
+    assert "twice.txt:3: touch has a time already (1000.2 s)" in capsys.readouterr().err
     assert main([*argv]) == 2  # neither qpos/ nor a log
     assert main([*argv, "--log", str(tmp_path / "none.npz")]) == 2
     # fit-camera reads the same folder and log: the pose from 2 cm and 0.8 degrees off

@@ -489,6 +489,8 @@ def _read_times(path: Path) -> dict[str, float]:
             raise InputError(f"{path}:{i}: expected '<name> <t [s]>', got {line!r}") from None
         if not np.isfinite(t):
             raise InputError(f"{path}:{i}: time {fields[1]!r} is not finite")
+        if name in out:
+            raise InputError(f"{path}:{i}: {name} has a time already ({out[name]} s)")
         out[name] = t
     return out
 
