@@ -165,9 +165,13 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _read_views(
-    args: argparse.Namespace, robot: RobotModel, names: list[str] | None, kind: str | None
+    args: argparse.Namespace,
+    robot: RobotModel,
+    names: list[str] | None,
+    kind: str | None,
+    folder: str,
 ) -> PoseViews:
-    """The views of ``args.folder`` (fit-camera's layout), their joint angles checked; with
+    """The views of ``folder`` (fit-camera's layout), their joint angles checked; with
     ``--log``, the angles are the log's at each view's time (``--times``)."""
     from coexist.depth.camera_pose_fit import load_pose_views
     from coexist.logs import check_joint_range, load_joint_positions
@@ -178,33 +182,27 @@ def _read_views(
         check_joint_range(q, robot.q_min, robot.q_max, robot.name, args.log, "sample")
         joints = (t, q)
     views = load_pose_views(
-        args.folder,
-        robot.n,
-        names,
-        kind,
-        args.intrinsics,
-        joints=joints,
-        times=args.times,
+        folder, robot.n, names, kind, args.intrinsics, joints=joints, times=args.times
     )
     # another arm's (or degrees') qpos would only end in "the robot is out of sight"
     check_joint_range(
-        views.qs, robot.q_min, robot.q_max, robot.name, args.folder, "view", labels=views.names
+        views.qs, robot.q_min, robot.q_max, robot.name, folder, "view", labels=views.names
     )
     return views
 
 
-def _read_pose(args: argparse.Namespace, what: str) -> np.ndarray:
-    """The camera-to-world pose of the file ``args.pose`` (inverted with
-    ``--camera-from-base``), checked to be a rigid transform."""
+def _read_pose(file: str, camera_from_base: bool, what: str) -> np.ndarray:
+    """The camera-to-world pose of ``file`` (inverted with ``camera_from_base``), checked
+    to be a rigid transform."""
     import numpy as np
 
     from coexist.depth.camera import check_rigid
 
-    path = Path(args.pose)
+    path = Path(file)
     if not path.is_file():
         raise CoexistError(f"no {what} file {path} (a 4 x 4 text matrix)")
     pose = check_rigid(np.loadtxt(path), f"{what} in {path}")
-    return np.linalg.inv(pose) if args.camera_from_base else pose
+    return np.linalg.inv(pose) if camera_from_base else pose
 
 
 def _floats(a: np.ndarray | Sequence[float]) -> list[float | None]:
@@ -222,8 +220,8 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     frames = args.frames.split(",") if args.frames else None
-    views = _read_views(args, robot, frames, args.kind)
-    pose = _read_pose(args, "initial pose")
+    views = _read_views(args, robot, frames, args.kind, args.folder)
+    pose = _read_pose(args.pose, args.camera_from_base, "initial pose")
     fit = fit_camera_pose(
         robot,
         views.observations,
@@ -275,13 +273,14 @@ def _point_dict(c: ContactPoint) -> dict[str, object]:
         "surface_distance_m": float(c.surface_distance),
         "direct_distance_m": float(c.direct_distance),
         "pixel": [int(c.pixel[0]), int(c.pixel[1])],
+        "camera": c.camera,
         "obstacle_position_m": [float(v) for v in c.obstacle_position],
     }
 
 
 def cmd_localize(args: argparse.Namespace) -> int:
     from coexist.depth.localizer import ContactLocalizer
-    from coexist.depth.recorded_views import localize_views, plot_views
+    from coexist.depth.recorded_views import CameraViews, localize_camera_views, plot_views
 
     plot = output_file(args.plot) if args.plot else None  # a bad path said before the work
     robot = _robot(args)
@@ -289,14 +288,29 @@ def cmd_localize(args: argparse.Namespace) -> int:
     background = args.background.split(",") if args.background else []
     # the background views are read with the others (one check of names and files)
     names = None if frames is None else list(dict.fromkeys(frames + background))
-    views = _read_views(args, robot, names, "depth")
-    pose = _read_pose(args, "camera pose")
+    if len(args.pose) != len(args.folder):
+        raise CoexistError(
+            f"{len(args.folder)} folder(s) but {len(args.pose)} --pose: give one per folder, "
+            "in the same order"
+        )
+    if args.times and len(args.folder) > 1:
+        raise CoexistError(
+            "--times takes one camera's file: with several folders each one's times.txt is read"
+        )
+    cameras: list[CameraViews] = []
+    for i, (folder, pose_file) in enumerate(zip(args.folder, args.pose, strict=True)):
+        views = _read_views(args, robot, names, "depth", folder)
+        pose = _read_pose(pose_file, args.camera_from_base, "camera pose")
+        name = Path(folder).resolve().name or f"camera{i}"
+        if name in {c.name for c in cameras}:
+            name = f"{name}_{i}"
+        cameras.append(CameraViews(views, pose, name))
     links = args.links.split(",") if args.links else None
     sizes = {k: v for k, v in (("padding", args.padding), ("rho", args.rho)) if v is not None}
     loc = ContactLocalizer(robot, candidate_links=links, **sizes)
-    results = localize_views(loc, views, pose, background)
+    results = localize_camera_views(loc, cameras, background)
     print(
-        f"{args.folder}: {len(results)} frame(s), robot {robot.name}, candidate links "
+        f"{', '.join(args.folder)}: {len(results)} frame(s), robot {robot.name}, candidate links "
         f"{', '.join(loc.candidate_links)}"
         + (f", background from {', '.join(background)}" if background else "")
     )
@@ -313,9 +327,9 @@ def cmd_localize(args: argparse.Namespace) -> int:
     _write_json(
         args.json,
         {
-            "folder": str(args.folder),
+            "folders": list(args.folder),
             "robot": robot.name,
-            "camera_pose": pose.tolist(),
+            "cameras": {c.name: c.pose.tolist() for c in cameras},
             "candidate_links": list(loc.candidate_links),
             "background": background,
             "frames": [
@@ -353,14 +367,18 @@ def _robot_arguments(c: argparse.ArgumentParser, default: str | None = None) -> 
 
 
 def _view_arguments(
-    c: argparse.ArgumentParser, folder_help: str, pose_help: str, frames_help: str
+    c: argparse.ArgumentParser,
+    folder_help: str,
+    pose_help: str,
+    frames_help: str,
+    many: bool = False,
 ) -> None:
     """The arguments of the commands that read a folder of views of the robot: the folder, the
     robot, the camera pose, the frames, and a joint log for the views' angles (``--log``,
-    ``--times``, ``--key``)."""
-    c.add_argument("folder", help=folder_help)
+    ``--times``, ``--key``); ``many``: one folder and one ``--pose`` per camera."""
+    c.add_argument("folder", nargs="+" if many else None, help=folder_help)
     _robot_arguments(c)
-    c.add_argument("--pose", required=True, help=pose_help)
+    c.add_argument("--pose", required=True, action="append" if many else "store", help=pose_help)
     c.add_argument(
         "--camera-from-base",
         action="store_true",
@@ -478,9 +496,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _view_arguments(
         c,
-        "qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt",
-        "camera-to-world pose, 4 x 4 text (what fit-camera writes)",
+        "qpos/NAME.txt with depth/NAME.png (uint16 mm), K.txt; several folders: one per "
+        "camera, frames matched by name, candidates fused",
+        "camera-to-world pose, 4 x 4 text (what fit-camera writes); one per folder",
         "comma-separated names to localise (default: all)",
+        many=True,
     )
     c.add_argument(
         "--background", help="comma-separated names of frames with no obstacle (walls, table)"

@@ -13,13 +13,20 @@ import pytest
 
 import coexist  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 from coexist.cli import main
+from coexist.depth.camera import Camera, look_at
 from coexist.depth.camera_pose_fit import load_pose_views
 from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.recorded_views import localize_views
 from coexist.errors import InputError
 from coexist.robot import load_description
 from coexist.sim.sensors import SimulatedKinect
-from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, ContactTruth, World
+from coexist.sim.world import (
+    OBSTACLE_CONAFFINITY,
+    OBSTACLE_CONTYPE,
+    ContactTruth,
+    World,
+    WorldConfig,
+)
 
 Q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])  # [rad]
 V = np.array([0.4, 0.0, 0.0, 0.3, 0.0, 0.0, 0.0])  # the logged motion [rad/s]
@@ -48,24 +55,35 @@ class _Folder:
     """Frames of the LWR4+ (noise on) written to a folder: ``bg0``, ``bg1`` (no obstacle, two
     postures), ``free`` (no obstacle) and ``touch`` (the hand pressed on link 4), taken at
     ``TIMES`` while the robot moved as ``_q``, with each frame's angles in ``qpos/``, its
-    time in ``times.txt`` and the joint log (200 Hz) in ``log.npz``."""
+    time in ``times.txt`` and the joint log (200 Hz) in ``log.npz``. A second Kinect, beside
+    the robot, writes the same frames to ``root2``."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, root2: Path) -> None:
         from PIL import Image
 
-        self.root = root
-        for sub in ("qpos", "depth"):
-            (root / sub).mkdir()
-        world = World(load_description("lwr4p"), build_extra=_hand, q0=Q)
+        self.root, self.root2 = root, root2
+        for r in (root, root2):
+            for sub in ("qpos", "depth"):
+                (r / sub).mkdir()
+        base = WorldConfig().default_camera()
+        cams = [
+            Camera(base.intrinsics, base.pose, "kinect"),
+            Camera(base.intrinsics, look_at([1.6, 1.4, 1.0], [-0.2, 0.0, 0.5]), "kinect2"),
+        ]
+        world = World(load_description("lwr4p"), cameras=cams, build_extra=_hand, q0=Q)
         try:
-            with SimulatedKinect(world, seed=2) as kinect:
-                self.camera = kinect.camera
+            with (
+                SimulatedKinect(world, "kinect", seed=2) as kinect,
+                SimulatedKinect(world, "kinect2", seed=3) as kinect2,
+            ):
+                self.camera, self.camera2 = kinect.camera, kinect2.camera
 
                 def save(name: str, q: np.ndarray) -> None:
                     world.set_qpos(q)
-                    mm = np.rint(kinect.capture().depth * 1000.0).astype(np.uint16)
-                    Image.fromarray(mm).save(root / "depth" / f"{name}.png")
-                    np.savetxt(root / "qpos" / f"{name}.txt", q)
+                    for r, k in ((root, kinect), (root2, kinect2)):
+                        mm = np.rint(k.capture().depth * 1000.0).astype(np.uint16)
+                        Image.fromarray(mm).save(r / "depth" / f"{name}.png")
+                        np.savetxt(r / "qpos" / f"{name}.txt", q)
 
                 for name in ("bg0", "bg1", "free"):
                     save(name, _q(TIMES[name]))
@@ -81,8 +99,9 @@ class _Folder:
                 self.truth: list[ContactTruth] = world.contacts()
         finally:
             world.close()
-        np.savetxt(root / "K.txt", self.camera.intrinsics.matrix)
-        np.savetxt(root / "pose.txt", self.camera.pose)
+        for r, c in ((root, self.camera), (root2, self.camera2)):
+            np.savetxt(r / "K.txt", c.intrinsics.matrix)
+            np.savetxt(r / "pose.txt", c.pose)
         np.savetxt(root / "camera_from_base.txt", np.linalg.inv(self.camera.pose))
         (root / "times.txt").write_text("".join(f"{n} {t!r}\n" for n, t in TIMES.items()))
         t = T0 + np.arange(0.0, 1.0, 0.005)
@@ -91,7 +110,7 @@ class _Folder:
 
 @pytest.fixture(scope="module")
 def folder(tmp_path_factory: pytest.TempPathFactory) -> _Folder:
-    return _Folder(tmp_path_factory.mktemp("views"))
+    return _Folder(tmp_path_factory.mktemp("views"), tmp_path_factory.mktemp("views2"))
 
 
 def test_localize_command_finds_the_touch(folder: _Folder, tmp_path: Path) -> None:
@@ -128,7 +147,7 @@ def test_localize_views_gives_the_point_and_its_jacobian(folder: _Folder) -> Non
     loc = ContactLocalizer(robot)
     (r,) = localize_views(loc, views, folder.camera.pose)
     qt = np.loadtxt(folder.root / "qpos" / "touch.txt")
-    assert r.name == "touch" and np.array_equal(r.q, qt) and r.frame.t == 0.0  # no times
+    assert r.name == "touch" and np.array_equal(r.q, qt) and r.frames[0].t == 0.0  # no times
     c = r.result.contact
     assert c is not None and c.link == "link4"
     assert np.allclose(c.jacobian, loc.robot.contact_jacobian(qt, "link4", c.position))
@@ -189,16 +208,16 @@ def test_localize_bad_input(folder: _Folder, tmp_path: Path) -> None:
     robot = load_description("lwr4p")
     views = load_pose_views(folder.root, 7, kind="depth")
     loc = ContactLocalizer(robot)
-    with pytest.raises(InputError, match="not among the views: bg0, bg1, free, touch"):
+    with pytest.raises(InputError, match="not among camera camera's views: bg0, bg1, free, t"):
         localize_views(loc, views, folder.camera.pose, ["nope"])
-    with pytest.raises(InputError, match="none is left"):
+    with pytest.raises(InputError, match="no view is left to localise: every one is a backg"):
         localize_views(loc, views, folder.camera.pose, list(views.names))
     bent = folder.camera.pose.copy()
     bent[0, 0] = 2.0
     with pytest.raises(InputError, match="not a rigid transform"):
         localize_views(loc, views, bent)
     masks = views._replace(observations=tuple(o.depth > 0 for o in views.observations))  # type: ignore[union-attr]
-    with pytest.raises(InputError, match="needs depth views"):
+    with pytest.raises(InputError, match="depth views are needed"):
         localize_views(loc, masks, folder.camera.pose)
     argv = ["localize", str(folder.root), "--robot", "lwr4p"]
     pose = ["--pose", str(folder.root / "pose.txt")]
@@ -213,3 +232,27 @@ def test_localize_bad_input(folder: _Folder, tmp_path: Path) -> None:
     assert main([*argv, "--pose", str(tmp_path / "none.txt")]) == 2
     assert main([*argv, *pose, "--plot", str(tmp_path)]) == 2  # a folder, said before the work
     assert main(["localize", str(tmp_path), "--robot", "lwr4p", *pose]) == 2  # no qpos/
+
+
+def test_localize_two_cameras_fuses_their_candidates(
+    folder: _Folder, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the paper's Remark 3: one folder per camera, the frames matched by name
+    out, png = tmp_path / "two.json", tmp_path / "two.png"
+    folders = [str(folder.root), str(folder.root2)]
+    poses = ["--pose", str(folder.root / "pose.txt"), "--pose", str(folder.root2 / "pose.txt")]
+    argv = ["localize", *folders, "--robot", "lwr4p", *poses, "--background", "bg0,bg1"]
+    assert main([*argv, "--json", str(out), "--plot", str(png)]) == 0
+    res = json.loads(out.read_text())
+    assert set(res["cameras"]) == {folder.root.name, folder.root2.name}
+    np.testing.assert_allclose(res["cameras"][folder.root2.name], folder.camera2.pose)
+    frames = {f["name"]: f for f in res["frames"]}
+    assert frames["free"]["points"] == []
+    touch = frames["touch"]["points"]
+    assert touch[0]["link"] == "link4"
+    err = min(np.linalg.norm(np.array(touch[0]["position_m"]) - t.position) for t in folder.truth)
+    assert err < 0.02  # [m]
+    assert {p["camera"] for p in touch} <= set(res["cameras"])
+    assert png.stat().st_size > 10_000  # a panel per frame and camera
+    assert main(["localize", *folders, "--robot", "lwr4p", *poses[:2]]) == 2  # one pose
+    assert "2 folder(s) but 1 --pose" in capsys.readouterr().err

@@ -27,12 +27,20 @@ from coexist.depth.localizer import ContactLocalizer, Localization
 from coexist.errors import InputError
 
 
-class ViewLocalization(NamedTuple):
-    """The localisation of one recorded frame."""
+class CameraViews(NamedTuple):
+    """One camera's recorded views and its pose."""
 
-    name: str  # the frame's file stem
-    q: np.ndarray  # (n,) joint angles it was taken at [rad]
-    frame: DepthFrame  # the frame, with the camera's pose
+    views: PoseViews  # depth views (``load_pose_views(..., kind="depth")``)
+    pose: np.ndarray  # (4, 4) camera-to-world transform [m] (OpenCV axes)
+    name: str = "camera"  # the camera's name in the results (unique among the cameras)
+
+
+class ViewLocalization(NamedTuple):
+    """The localisation of one recorded moment, seen by one camera or several."""
+
+    name: str  # the frames' file stem
+    q: np.ndarray  # (n,) joint angles the distances are measured at [rad] (the newest frame's)
+    frames: tuple[DepthFrame, ...]  # the frame of each camera, with its pose and time
     result: Localization
 
 
@@ -43,7 +51,7 @@ def localize_views(
     background: Sequence[str] = (),
     camera_name: str = "camera",
 ) -> tuple[ViewLocalization, ...]:
-    """Localise the contacts of every depth view that is not a background view.
+    """Localise the contacts of every depth view of one camera that is not a background view.
 
     Args:
         localizer: the localizer (its robot, candidate links, padding, rho); its filter gets
@@ -58,68 +66,120 @@ def localize_views(
         one :class:`ViewLocalization` per view not in ``background``, in the views' order.
 
     Raises:
-        InputError: mask views instead of depth, a pose that is not a rigid transform, a
-            background name that is not a view (the message lists the views), or no view left
-            to localise.
+        InputError: see :func:`localize_camera_views`.
     """
-    if any(not isinstance(o, DepthFrame) for o in views.observations):
-        raise InputError("localize_views needs depth views (depth/<name>.png), got masks")
-    if len(views.qs) != len(views.names):
-        raise InputError(f"{len(views.names)} views but {len(views.qs)} joint vectors")
-    camera = Camera(views.intrinsics, check_rigid(camera_pose, "camera pose"), camera_name)
-    times = views.times if views.times is not None else np.zeros(len(views.names))
-    frames = {
-        name: DepthFrame(float(t), obs.depth, camera)
-        for name, obs, t in zip(views.names, views.observations, times, strict=True)
-        if isinstance(obs, DepthFrame)
-    }
-    qs = dict(zip(views.names, np.asarray(views.qs, dtype=float), strict=True))
-    unknown = [b for b in background if b not in frames]
-    if unknown:
-        raise InputError(
-            f"background view(s) {', '.join(unknown)} not among the views: {', '.join(frames)}"
-        )
-    todo = [n for n in views.names if n not in set(background)]
-    if not todo:
-        raise InputError("every view is a background view: none is left to localise")
-    if background:
-        virtual = [localizer.renderer.render(qs[b], camera, surface=False) for b in background]
-        model = BackgroundModel.from_frames([frames[b] for b in background], virtual)
-        localizer.filter_.set_background(model)
-    # q_frames: each frame at its own angles, whatever history the localizer may hold
-    return tuple(
-        ViewLocalization(n, qs[n], frames[n], localizer.localize(qs[n], frames[n], qs[n]))
-        for n in todo
+    return localize_camera_views(
+        localizer, [CameraViews(views, camera_pose, camera_name)], background
     )
 
 
+def localize_camera_views(
+    localizer: ContactLocalizer,
+    cameras: Sequence[CameraViews],
+    background: Sequence[str] = (),
+) -> tuple[ViewLocalization, ...]:
+    """Localise the contacts of every moment seen by all ``cameras`` (views of the same name),
+    their candidates fused across the cameras (the paper's Remark 3).
+
+    Each camera's frame is filtered at its own joint angles; the distances are measured at the
+    angles of the newest of them (the views' ``times``; without times, the first camera's).
+
+    Args:
+        localizer: the localizer; its filter gets each camera's background model.
+        cameras: each camera's views, pose and name (names unique).
+        background: names of views with no obstacle in sight (in every camera's folder).
+
+    Returns:
+        one :class:`ViewLocalization` per name that every camera has, not in ``background``,
+        in the first camera's order.
+
+    Raises:
+        InputError: no camera, two of one name, mask views instead of depth, a pose that is not
+            a rigid transform, a background name that is not a view (the message lists the
+            views), or no view left to localise.
+    """
+    if not cameras:
+        raise InputError("localize_camera_views needs at least one camera")
+    names = [c.name for c in cameras]
+    if len(set(names)) != len(names):
+        raise InputError(f"camera names must be unique, got {names}")
+    per_cam: list[dict[str, tuple[DepthFrame, np.ndarray]]] = []
+    for cv in cameras:
+        v = cv.views
+        if any(not isinstance(o, DepthFrame) for o in v.observations):
+            raise InputError(f"camera {cv.name}: depth views are needed, got masks")
+        if len(v.qs) != len(v.names):
+            raise InputError(f"camera {cv.name}: {len(v.names)} views, {len(v.qs)} joint vectors")
+        camera = Camera(v.intrinsics, check_rigid(cv.pose, f"camera {cv.name}'s pose"), cv.name)
+        times = v.times if v.times is not None else np.zeros(len(v.names))
+        per_cam.append(
+            {
+                n: (DepthFrame(float(t), o.depth, camera), np.asarray(q, dtype=float))
+                for n, o, t, q in zip(v.names, v.observations, times, v.qs, strict=True)
+                if isinstance(o, DepthFrame)
+            }
+        )
+        unknown = [b for b in background if b not in per_cam[-1]]
+        if unknown:
+            raise InputError(
+                f"background view(s) {', '.join(unknown)} not among camera {cv.name}'s views: "
+                f"{', '.join(per_cam[-1])}"
+            )
+    todo = [n for n in per_cam[0] if n not in set(background) and all(n in c for c in per_cam)]
+    if not todo:
+        raise InputError(
+            "no view is left to localise: every one is a background view"
+            + (" or missing from a camera" if len(cameras) > 1 else "")
+        )
+    if background:
+        for views in per_cam:
+            virtual = [
+                localizer.renderer.render(views[b][1], views[b][0].camera, surface=False)
+                for b in background
+            ]
+            model = BackgroundModel.from_frames([views[b][0] for b in background], virtual)
+            localizer.filter_.set_background(model)
+    out = []
+    for n in todo:
+        frames = tuple(c[n][0] for c in per_cam)
+        qs = [c[n][1] for c in per_cam]
+        q = qs[int(np.argmax([f.t for f in frames]))]  # the first of equal times
+        # q_frames: each frame at its own angles, whatever history the localizer may hold
+        out.append(ViewLocalization(n, q, frames, localizer.localize(q, list(frames), qs)))
+    return tuple(out)
+
+
 def plot_views(results: Sequence[ViewLocalization], path: str | Path) -> Path:
-    """One panel per frame: its depth, the obstacle pixels the filter left (red) over the
-    robot's (blue), and the contact point (a yellow circle) with its link; writes ``path``
-    (PNG) and returns it."""
+    """One panel per frame and camera: its depth, the obstacle pixels the filter left (red)
+    over the robot's (blue), and the contact point (a yellow circle) with its link; writes
+    ``path`` (PNG) and returns it."""
     from coexist._plotting import panel_grid, pyplot
     from coexist.depth.filter import Label
 
     if not results:
         raise InputError("plot_views: no localisation to draw")
     plt = pyplot()
-    fig, axes = panel_grid(len(results))
-    for ax, r in zip(axes, results, strict=True):
-        res = r.result
-        title = f"{r.name}: {res.status}"
-        d = r.frame.depth
+    panels = [(r, i) for r in results for i in range(len(r.frames))]
+    fig, axes = panel_grid(len(panels))
+    for ax, (r, i) in zip(axes, panels, strict=True):
+        res, frame = r.result, r.frames[i]
+        cam = frame.camera
+        title = f"{r.name}" + (f" ({cam.name})" if len(r.frames) > 1 else "") + f": {res.status}"
+        d = frame.depth
         valid = d[d > 0]
         lo, hi = np.percentile(valid, [1, 99]) if valid.size else (0.0, 1.0)
         ax.imshow(np.where(d > 0, d, hi), cmap="gray", vmin=lo, vmax=hi)  # near: dark
-        if res.distances:
-            di = res.distances[0]
+        di = next((x for x in res.distances if x.virtual.camera.name == cam.name), None)
+        if di is not None:
             overlay = np.zeros((*di.shape, 4))
             overlay[di.filtered.labels == Label.ROBOT] = (0.2, 0.4, 1.0, 0.6)
             overlay[di.filtered.labels == Label.OBSTACLE] = (1.0, 0.1, 0.1, 0.8)
             ax.imshow(overlay)
         c = res.contact
         if c is not None:
-            ax.plot(*c.pixel, "o", ms=10, mfc="none", mec="yellow", mew=2)
+            u, v, z = cam.project(c.position[None])[0]
+            if z > 0:
+                ax.plot(u, v, "o", ms=10, mfc="none", mec="yellow", mew=2)
             title += f"\n{c.link}, d = {c.distance * 100:.1f} cm"
         ax.set_title(title, fontsize=9)
     fig.tight_layout()
