@@ -34,11 +34,9 @@ def _parse_keys(pairs: Sequence[str]) -> dict[str, str]:
 def _robot(args: argparse.Namespace, **kwargs: object) -> RobotModel:
     """The ``--robot`` model (a built-in name or a URDF/MJCF path, its ``package://`` meshes
     looked up in the ``--package-dir`` folders); ``kwargs`` go to :class:`RobotModel`."""
-    from coexist.robot import load_description
-    from coexist.robot.model import RobotModel
+    from coexist.robot import load_robot
 
-    desc = load_description(args.robot, package_dirs=args.package_dir)
-    return RobotModel(desc, **kwargs)  # type: ignore[arg-type]
+    return load_robot(args.robot, package_dirs=args.package_dir, **kwargs)
 
 
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
@@ -164,23 +162,33 @@ def cmd_run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _read_joint_positions(
+    args: argparse.Namespace, robot: RobotModel
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(t, q)`` of the ``--log`` (within ``robot``'s limits), None without one."""
+    from coexist.logs import check_joint_range, load_joint_positions
+
+    if not args.log:
+        return None
+    t, q = load_joint_positions(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
+    check_joint_range(q, robot.q_min, robot.q_max, robot.name, args.log, "sample")
+    return t, q
+
+
 def _read_views(
     args: argparse.Namespace,
     robot: RobotModel,
     names: list[str] | None,
     kind: str | None,
     folder: str,
+    joints: tuple[np.ndarray, np.ndarray] | None,
 ) -> PoseViews:
     """The views of ``folder`` (fit-camera's layout), their joint angles checked; with
-    ``--log``, the angles are the log's at each view's time (``--times``)."""
+    ``joints`` (:func:`_read_joint_positions`), the angles are the log's at each view's time
+    (``--times``)."""
     from coexist.depth.camera_pose_fit import load_pose_views
-    from coexist.logs import check_joint_range, load_joint_positions
+    from coexist.logs import check_joint_range
 
-    joints = None
-    if args.log:
-        t, q = load_joint_positions(args.log, keys=_parse_keys(args.key), n_joints=robot.n)
-        check_joint_range(q, robot.q_min, robot.q_max, robot.name, args.log, "sample")
-        joints = (t, q)
     views = load_pose_views(
         folder, robot.n, names, kind, args.intrinsics, joints=joints, times=args.times
     )
@@ -220,7 +228,9 @@ def cmd_fit_camera(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     frames = args.frames.split(",") if args.frames else None
-    views = _read_views(args, robot, frames, args.kind, args.folder)
+    views = _read_views(
+        args, robot, frames, args.kind, args.folder, _read_joint_positions(args, robot)
+    )
     pose = _read_pose(args.pose, args.camera_from_base, "initial pose")
     fit = fit_camera_pose(
         robot,
@@ -297,9 +307,10 @@ def cmd_localize(args: argparse.Namespace) -> int:
         raise CoexistError(
             "--times takes one camera's file: with several folders each one's times.txt is read"
         )
+    joints = _read_joint_positions(args, robot)  # once for every camera
     cameras: list[CameraViews] = []
     for i, (folder, pose_file) in enumerate(zip(args.folder, args.pose, strict=True)):
-        views = _read_views(args, robot, names, "depth", folder)
+        views = _read_views(args, robot, names, "depth", folder, joints)
         pose = _read_pose(pose_file, args.camera_from_base, "camera pose")
         name = Path(folder).resolve().name or f"camera{i}"
         if name in {c.name for c in cameras}:
@@ -374,8 +385,9 @@ def _view_arguments(
     many: bool = False,
 ) -> None:
     """The arguments of the commands that read a folder of views of the robot: the folder, the
-    robot, the camera pose, the frames, and a joint log for the views' angles (``--log``,
-    ``--times``, ``--key``); ``many``: one folder and one ``--pose`` per camera."""
+    robot, the camera pose, the frames, the camera matrix file, and a joint log for the views'
+    angles (``--log``, ``--times``, ``--key``); ``many``: one folder and one ``--pose`` per
+    camera."""
     c.add_argument("folder", nargs="+" if many else None, help=folder_help)
     _robot_arguments(c)
     c.add_argument("--pose", required=True, action="append" if many else "store", help=pose_help)
@@ -385,6 +397,7 @@ def _view_arguments(
         help="the pose file holds the inverse (camera frame from robot base frame)",
     )
     c.add_argument("--frames", help=frames_help)
+    c.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     c.add_argument(
         "--log",
         help="a joint log (.npz/.csv, t and q): each frame's angles at its time, for qpos/",
@@ -486,7 +499,6 @@ def build_parser() -> argparse.ArgumentParser:
         "comma-separated names to use (default: all)",
     )
     f.add_argument("--kind", choices=("mask", "depth"), help="default: depth when present")
-    f.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     f.add_argument("--depth-tol", type=float, default=0.05, help="depth truncation [m]")
     f.add_argument("--json", help="write the fitted pose and figures to this file")
     f.set_defaults(fn=cmd_fit_camera)
@@ -508,7 +520,6 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--links", help="comma-separated candidate links (default: the robot's)")
     c.add_argument("--padding", type=float, help="link padding [m] (default 0.03)")
     c.add_argument("--rho", type=float, help="surveillance cube's half-side [m] (default 0.1)")
-    c.add_argument("--intrinsics", help="camera matrix file (default FOLDER/K.txt)")
     c.add_argument("--json", help="write every frame's contact points to this file")
     c.add_argument("--plot", help="draw every frame's obstacles and contact point (PNG)")
     c.set_defaults(fn=cmd_localize)

@@ -125,7 +125,8 @@ def localize_camera_views(
                 f"background view(s) {', '.join(unknown)} not among camera {cv.name}'s views: "
                 f"{', '.join(per_cam[-1])}"
             )
-    todo = [n for n in per_cam[0] if n not in set(background) and all(n in c for c in per_cam)]
+    skip = set(background)
+    todo = [n for n in per_cam[0] if n not in skip and all(n in c for c in per_cam)]
     if not todo:
         raise InputError(
             "no view is left to localise: every one is a background view"

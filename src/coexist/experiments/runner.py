@@ -323,13 +323,7 @@ def start_posture(sc: Scenario, model: RobotModel, traj: Trajectory) -> np.ndarr
     if sc.robot.q_guess is None:
         # elbow up, arm reaching towards -x (the task side), within the limits; joints past
         # the seventh (a gripper's) at the middle of their range
-        mid = (model.q_min + model.q_max) / 2
-        mid[~np.isfinite(mid)] = 0.0  # an unbounded joint
-        base = mid.copy()
-        arm = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])[: model.n]
-        base[: arm.size] = arm
-        lo, hi = np.minimum(model.q_min + 0.05, mid), np.maximum(model.q_max - 0.05, mid)
-        q_guess = np.clip(base, lo, hi)
+        q_guess = model.posture(np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0]), margin=0.05)
     else:  # its own error (a wrong length), not "the path is out of reach"
         q_guess = model.check_q(np.asarray(sc.robot.q_guess, dtype=float), "robot.q_guess")
     x0 = traj.position(0.0)

@@ -1,14 +1,19 @@
 """Robot models: descriptions (URDF + meshes) and dynamics on Pinocchio."""
 
+from collections.abc import Sequence
+from pathlib import Path
+
 from coexist.robot.description import LinkGeometry, RobotDescription
 from coexist.robot.friction import JointFriction, SigmoidFriction, ViscousCoulombFriction
 from coexist.robot.loader import BUILTIN_ROBOTS, load_description
 from coexist.robot.model import Dynamics, RobotModel
 
 
-def load_robot(robot: str, **kwargs: object) -> RobotModel:
-    """Shortcut: ``RobotModel(load_description(robot))``; kwargs go to :class:`RobotModel`."""
-    return RobotModel(load_description(robot), **kwargs)  # type: ignore[arg-type]
+def load_robot(robot: str, package_dirs: Sequence[str | Path] = (), **kwargs: object) -> RobotModel:
+    """Shortcut: ``RobotModel(load_description(robot, package_dirs))`` (``package_dirs``: where
+    a URDF's ``package://`` meshes are); kwargs go to :class:`RobotModel`."""
+    desc = load_description(robot, package_dirs=package_dirs)
+    return RobotModel(desc, **kwargs)  # type: ignore[arg-type]
 
 
 __all__ = [

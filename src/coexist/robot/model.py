@@ -161,6 +161,20 @@ class RobotModel:
         """A uniform random ``q`` inside the joint limits shrunk by ``margin`` [rad] each side."""
         return rng.uniform(self.q_min + margin, self.q_max - margin)
 
+    def posture(self, arm: np.ndarray, margin: float = 0.0) -> np.ndarray:
+        """(n,) ``q`` [rad]: ``arm``'s values for the first joints (a 7-joint arm posture) and
+        the middle of their range for the joints past them (a gripper's), kept ``margin``
+        [rad] inside the limits where the range allows (else at its middle; an unbounded
+        joint's middle is 0)."""
+        mid = (self.q_min + self.q_max) / 2
+        mid[~np.isfinite(mid)] = 0.0
+        q = mid.copy()
+        a = np.asarray(arm, dtype=float)[: self.n]
+        q[: a.size] = a
+        lo = np.minimum(self.q_min + margin, mid)
+        hi = np.maximum(self.q_max - margin, mid)
+        return np.clip(q, lo, hi)
+
     # ----------------------------------------------------------------- kinematics
     def _fk(self, q: np.ndarray) -> None:
         pin.forwardKinematics(self.model, self.data, q)

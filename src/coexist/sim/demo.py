@@ -42,11 +42,7 @@ def run_demo(
     output_dir(out_dir)
     desc = load_description(robot, package_dirs=package_dirs)
     with World(desc) as world:
-        # the arm's joints at the ready posture, any more (a gripper's) mid-range
-        lo, hi = world.robot.q_min, world.robot.q_max
-        q0 = np.where(np.isfinite(lo + hi), (lo + hi) / 2, 0.0)
-        q0[: min(world.n, READY_POSTURE.size)] = READY_POSTURE[: world.n]
-        q0 = np.clip(q0, lo, hi)
+        q0 = world.robot.posture(READY_POSTURE)  # any joints past the arm's (a gripper's) mid-range
         world.reset(q0)
         steps = int(round(duration_s / world.config.fri.control_period_s))
         rng = np.random.default_rng(0)
