@@ -110,6 +110,9 @@ def test_npz_log_exact_model_gives_zero_error(tmp_path):
 def test_bad_logs_raise_clear_errors(tmp_path, capsys):
     with pytest.raises(LogError, match="does not exist"):
         load_joint_log(tmp_path / "nope.npz")
+    (tmp_path / "dir.npz").mkdir()  # a folder where the log was meant
+    with pytest.raises(LogError, match="dir.npz is a folder, not a file"):
+        load_joint_log(tmp_path / "dir.npz")
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     with pytest.raises(LogError, match="cannot read as .npz"):

@@ -35,3 +35,13 @@ def output_file(path: str | Path) -> Path:
         raise InputError(f"output file {p} is an existing folder; give a file name")
     output_dir(p.parent)
     return p
+
+
+def missing_file(path: Path) -> str:
+    """Why ``path``, which ``is_file()`` rejected, is not a readable file: for the messages of
+    the loaders (a folder given where a file was meant is the usual slip)."""
+    if path.is_dir():
+        return "is a folder, not a file"
+    if path.exists():
+        return "is not a regular file"
+    return "does not exist"

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.signal import savgol_filter
 
+from coexist._paths import missing_file
 from coexist.errors import LogError
 
 if TYPE_CHECKING:
@@ -248,7 +249,7 @@ def _read_signals(
 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     """The log's times and its joint signals found (``required`` ones at least), checked."""
     if not path.is_file():
-        raise LogError(f"log file {path} does not exist")
+        raise LogError(f"log file {path} {missing_file(path)}")
     suffix = path.suffix.lower()
     if suffix == ".npz":
         raw = _read_npz(path)

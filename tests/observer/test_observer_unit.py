@@ -209,3 +209,26 @@ def test_bad_input(lwr):
 
     with pytest.raises(UnknownNameError, match="available links"):
         lwr.contact_jacobian(q, "link8", np.zeros(3))
+
+
+def test_thresholds_file_errors(tmp_path):
+    from coexist.errors import ConfigError
+    from coexist.observer import Thresholds
+
+    ones = np.ones(7)
+    th = Thresholds(ones, 0 * ones, 50 * ones, 1.5, 0.05, ones, ones, "lwr4p", "m1.npz")
+    path = tmp_path / "th.json"
+    th.save(path)
+    back = Thresholds.load(path, n_joints=7, robot="lwr4p")
+    np.testing.assert_array_equal(back.r_low, th.r_low)
+    with pytest.raises(ConfigError, match="nope.json does not exist .make it: coexist calibrate"):
+        Thresholds.load(tmp_path / "nope.json")
+    with pytest.raises(ConfigError, match="is a folder, not a file"):
+        Thresholds.load(tmp_path)
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ConfigError, match="not a coexist thresholds file"):
+        Thresholds.load(tmp_path / "bad.json")
+    with pytest.raises(ConfigError, match="thresholds for 7 joints, robot has 9"):
+        Thresholds.load(path, n_joints=9)
+    with pytest.raises(ConfigError, match="calibrated for robot 'lwr4p', not 'panda'"):
+        Thresholds.load(path, robot="panda")

@@ -101,6 +101,9 @@ def test_user_urdf_errors(tmp_path):
         load_description(path)
     with pytest.raises(DescriptionError, match="does not exist"):
         load_description(tmp_path / "nope.urdf")
+    (tmp_path / "dir.urdf").mkdir()
+    with pytest.raises(DescriptionError, match="dir.urdf is a folder, not a file"):
+        load_description(tmp_path / "dir.urdf")
     bad = tmp_path / "bad.urdf"
     bad.write_text("<robot><link name='a'>")
     with pytest.raises(DescriptionError, match="not valid XML"):

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from coexist._paths import missing_file
 from coexist.errors import ConfigError
 from coexist.logs import JointLog
 from coexist.observer.momentum_observer import MomentumObserver
@@ -78,7 +79,9 @@ class Thresholds:
         """
         path = Path(path)
         if not path.is_file():
-            raise ConfigError(f"thresholds file {path} does not exist (make it: coexist calibrate)")
+            raise ConfigError(
+                f"thresholds file {path} {missing_file(path)} (make it: coexist calibrate)"
+            )
         try:
             d = json.loads(path.read_text())
             th = Thresholds(

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from coexist._paths import missing_file
 from coexist.errors import DescriptionError, UnknownNameError
 from coexist.robot import urdf as urdflib
 from coexist.robot.description import RobotDescription
@@ -55,9 +56,11 @@ def load_description(
         return BUILTIN_ROBOTS[key]()
     path = Path(key)
     if path.suffix.lower() not in (".urdf", ".xml"):
-        raise UnknownNameError("robot", key, [*BUILTIN_ROBOTS, "<path to a .urdf file>"])
+        raise UnknownNameError(
+            "robot", key, [*BUILTIN_ROBOTS, "<path to a .urdf or MJCF .xml file>"]
+        )
     if not path.is_file():
-        raise DescriptionError(f"robot description {path} does not exist")
+        raise DescriptionError(f"robot description {path} {missing_file(path)}")
     text = path.read_text()
     if "<mujoco" in text[:5000]:
         from coexist.robot.mjcf import load_mjcf
