@@ -142,9 +142,11 @@ def scene() -> Scene:
     return Scene()
 
 
-def _contact_errors(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+def _contact_errors(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Point errors [m], whether the first candidate's link is touched, and whether one of
+    the first two candidates' is, over 100 placements."""
     w = scene.world
-    errors, right = [], []
+    errors, right, right2 = [], [], []
     for _ in range(5000):
         if len(errors) == 100:
             break
@@ -161,29 +163,32 @@ def _contact_errors(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
         if c is None:
             errors.append(np.inf)
             right.append(False)
+            right2.append(False)
             continue
         errors.append(float(np.linalg.norm(c.position - truth)))
         right.append(c.link in {x.link for x in cs})
+        right2.append(any(p.link in {x.link for x in cs} for p in res.points[:2]))
         # J_c is eq. 10 at the reported point
         np.testing.assert_allclose(c.jacobian, w.robot.contact_jacobian(q, c.link, c.position))
     errors_a = np.array(errors)
     print(
         f"contact point error median {np.median(errors_a) * 100:.2f} cm, p95 "
-        f"{np.percentile(errors_a, 95) * 100:.2f} cm, link right {np.mean(right) * 100:.0f} %"
+        f"{np.percentile(errors_a, 95) * 100:.2f} cm, link right {np.mean(right) * 100:.0f} % "
+        f"(in the first two candidates {np.mean(right2) * 100:.0f} %)"
     )
-    return errors_a, np.array(right)
+    return errors_a, np.array(right), np.array(right2)
 
 
-_RESULTS: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+_RESULTS: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
 
-def _results(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+def _results(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if "contact" not in _RESULTS:
         _RESULTS["contact"] = _contact_errors(scene)
     return _RESULTS["contact"]
 
 
-def _box_results() -> tuple[np.ndarray, np.ndarray]:
+def _box_results() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if "box" not in _RESULTS:
         _RESULTS["box"] = _contact_errors(Scene(obstacle="box"))
     return _RESULTS["box"]
@@ -203,10 +208,15 @@ def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
     # 94.75 %), from their centroid worse (seed 0: 84-86 % against 93 %)
     # The depth noise does not limit it: with sigma0 and sigma2 a quarter of the default the
     # same 600 placements gave 93.8 % (the hands inside both links' padding are filtered out)
-    errors, right = _results(scene)
+    errors, right, right2 = _results(scene)
     assert np.median(errors) <= 0.02
     assert np.percentile(errors, 95) <= 0.04
     assert np.mean(right) >= 0.9  # the lowest draw's 91 %; the bar (95 %) below
+    # the touched link is nearly always among the first two: the misses are ties of two links
+    # at depth-space distance 0 whose direct distances differ by 0-2 mm (30 of the 34 misses
+    # of 600), which the runner's residual then tells apart (isolate_contact). Six draws of
+    # 100: 99.3 % over all 600
+    assert np.mean(right2) >= 0.97
 
 
 @pytest.mark.xfail(
@@ -215,7 +225,7 @@ def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
     strict=False,
 )
 def test_contact_link_meets_the_bar(scene: Scene) -> None:
-    _, right = _results(scene)
+    _, right, _ = _results(scene)
     assert np.mean(right) >= 0.95
 
 
@@ -232,10 +242,12 @@ def test_box_contact_point_and_link_against_mujoco() -> None:
     # extent) instead of the point itself, boxes 3.7 -> 2.0 cm median, hands 0.9 -> 2.2 cm;
     # ranking tied candidates by the depth-space distance to the unpadded robot, box links
     # 82 -> 93 %, hand links 94.3 -> 82 %
-    errors, right = _box_results()
+    errors, right, right2 = _box_results()
     assert np.median(errors) <= 0.05
     assert np.percentile(errors, 95) <= 0.10
     assert np.mean(right) >= 0.75
+    # the touched link among the first two candidates: 100 % here, 97.7 % over three draws of 100
+    assert np.mean(right2) >= 0.95
 
 
 @pytest.mark.xfail(
@@ -244,7 +256,7 @@ def test_box_contact_point_and_link_against_mujoco() -> None:
     strict=False,
 )
 def test_box_contact_point_meets_the_issue_bars() -> None:
-    errors, right = _box_results()
+    errors, right, _ = _box_results()
     assert np.median(errors) <= 0.02
     assert np.percentile(errors, 95) <= 0.04
     assert np.mean(right) >= 0.95
