@@ -143,3 +143,27 @@ def test_mismatched_virtual_image_is_refused() -> None:
     other = Camera(FINE.intrinsics, name="other")
     with pytest.raises(InputError, match="does not match"):
         RobotFilter().apply(DepthFrame(0.0, frame.depth, other), v)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "numba"])
+def test_a_cropped_filter_gives_the_crop_of_the_whole_filtering(backend: str) -> None:
+    # what ContactLocalizer's tie-break relies on: a window of the frame, filtered with the
+    # window's camera (its principal point moved) and the background's crop
+    v, frame, _, _, wall_bg = _scene()
+    robot, T = box_between([-0.1, -0.08, 1.0], [0.05, 0.08, 1.2])
+    full = RobotFilter(backend, backgrounds=[BackgroundModel.from_depth(wall_bg, FINE)])
+    whole = full.apply(frame, v)
+    window = (40, 139, 60, 199)  # rows, columns (inclusive)
+    y0, y1, x0, x1 = window
+    filt, cam = full.cropped(FINE, window)
+    assert cam.intrinsics.shape == (100, 140) and cam.name == FINE.name
+    assert (cam.intrinsics.cx, cam.intrinsics.cy) == (119.5 - 60, 90.0 - 40)
+    crop = DepthFrame(0.0, frame.depth[y0 : y1 + 1, x0 : x1 + 1], cam)
+    part = filt.apply(crop, virtual_of(robot, T, cam, padding=0.03))
+    inner = np.s_[2:-2, 2:-2]  # the grey opening's border pixels aside
+    sub = np.s_[y0 : y1 + 1, x0 : x1 + 1]
+    np.testing.assert_array_equal(part.labels[inner], whole.labels[sub][inner])
+    np.testing.assert_allclose(part.depth[inner], whole.depth[sub][inner], atol=1e-6)
+    assert part.source is crop and whole.source is frame  # the raw frame is kept
+    with pytest.raises(InputError, match="not inside the 240x180 image"):
+        full.cropped(FINE, (0, 180, 0, 10))

@@ -195,44 +195,72 @@ def _box_results() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def test_contact_point_and_link_against_mujoco(scene: Scene) -> None:
-    # the issue's bars on the point; measured here: median 1.0 cm, p95 3.4 cm, link right 93 %
-    # (100 configurations). Six draws of 100 (three placement seeds, four noise seeds): median
-    # 0.84-0.99 cm, p95 2.7-4.3 cm, link right 91-96 %, 93.3 % over all 600 (with the noise
-    # drawn from NumPy's generator before: 94.9 % over 700). The link misses are hands on the
-    # flange (link 7) or on a link within a centimetre of its neighbour, whose padding hides
-    # the touched link from the camera: both links' candidates are then at depth-space
-    # distance 0 and the touched one is ranked second. Placement seeds 0-5 (600 hands): 94.3 %,
-    # and 95.5 % with a 2 cm padding. Tie-breaks by the obstacle pixels' 3D distance to each
-    # link's real mesh (nearest, 5th percentile, mean of the nearest 5 or 10, count within 3.5
-    # or 4 cm) did no better than the direct distance on seeds 0-3 (93.0-95.0 % against
-    # 94.75 %), from their centroid worse (seed 0: 84-86 % against 93 %)
+    # the issue's bars on the point; measured here (with the tie-break of tie_padding, the
+    # default): median 0.91 cm, p95 2.7 cm, link right 95 % (100 configurations); six draws
+    # of 100 (placement seeds 0-5): median 0.74-1.01 cm, p95 2.2-3.0 cm, link right 94-99 %
+    # (96.7 % over 600; below). The link misses are hands on the flange (link 7) or on a link
+    # within a centimetre of its neighbour, whose padding hides the touched link from the
+    # camera: both links' candidates are then at depth-space distance 0.
     # The depth noise does not limit it: with sigma0 and sigma2 a quarter of the default the
-    # same 600 placements gave 93.8 % (the hands inside both links' padding are filtered out)
+    # same 600 placements gave 93.8 % before the tie-break (the hands inside both links'
+    # padding are filtered out)
     errors, right, right2 = _results(scene)
     assert np.median(errors) <= 0.02
     assert np.percentile(errors, 95) <= 0.04
-    assert np.mean(right) >= 0.9  # the lowest draw's 91 %; the bar (95 %) below
-    # the touched link is nearly always among the first two: the misses are ties of two links
-    # at depth-space distance 0 whose direct distances differ by 0-2 mm (30 of the 34 misses
-    # of 600), which the runner's residual then tells apart (isolate_contact). Six draws of
-    # 100: 99.3 % over all 600
+    assert np.mean(right) >= 0.93  # the lowest draw's 94 %; the bar (95 %) over 600 below
+    # the touched link is nearly always among the first two candidates (99.3 % of 600)
     assert np.mean(right2) >= 0.97
 
 
-@pytest.mark.xfail(
-    reason="issue 4 bar not met: link right in 93.3 % of 600 hands (six draws of 100: "
-    "91-96 %); a hand beside a joint is ranked on the neighbouring link",
-    strict=False,
-)
-def test_contact_link_meets_the_bar(scene: Scene) -> None:
-    _, right, _ = _results(scene)
-    assert np.mean(right) >= 0.95
+def test_contact_link_meets_the_bar() -> None:
+    # 600 hands (placement seeds 0-5), each localised with the tie-break (the default) and
+    # without it (the ranking by the direct distance alone). Measured: 96.7 % against 94.3 %;
+    # the tie-break changed the first link of 14 hands, each to the touched one. Before it,
+    # other tie-breaks were tried on these placements and not kept: the obstacle pixels' 3D
+    # distance to each link's real mesh (nearest, 5th percentile, mean of the nearest 5 or
+    # 10, count within 3.5 or 4 cm: 93.0-95.0 % on seeds 0-3 against 94.75 %), from their
+    # centroid (84-86 % on seed 0 against 93 %), the depth-space distance to the unpadded
+    # robot (82 %); a 2 cm padding everywhere gave 95.5 %
+    scene = Scene()
+    plain = ContactLocalizer(scene.world.robot, tie_padding=None)
+    plain.filter_.set_background(scene.background)
+    w = scene.world
+    right, right_plain = [], []
+    for seed in range(6):
+        scene.rng = np.random.default_rng(seed)
+        placed = 0
+        for _ in range(5000):
+            if placed == 100:
+                break
+            q = w.robot.random_configuration(scene.rng, 0.2)
+            w.set_qpos(q)
+            if not scene.place_hand(q, LINKS[scene.rng.integers(len(LINKS))], -0.002):
+                continue
+            touched = {c.link for c in w.contacts() if c.other == "hand"}
+            if not touched or not touched <= set(LINKS):
+                continue
+            placed += 1
+            frame = scene.kinect.capture()
+            for loc, out in ((scene.loc, right), (plain, right_plain)):
+                c = loc.localize(q, frame).contact
+                out.append(c is not None and c.link in touched)
+    r, rp = np.array(right), np.array(right_plain)
+    print(
+        f"link right over {len(r)} hands: {r.mean() * 100:.1f} % ({rp.mean() * 100:.1f} % "
+        f"without the tie-break; changed {np.sum(r != rp)}, to the touched link {np.sum(r & ~rp)})"
+    )
+    assert len(r) == 600
+    assert r.mean() >= 0.95  # the issue's bar
+    assert np.sum(r & ~rp) >= 3 * np.sum(~r & rp)  # it mends far more than it breaks
 
 
 def test_box_contact_point_and_link_against_mujoco() -> None:
-    # measured here: median 3.9 cm, p95 7.9 cm, link right 76 % (with the noise drawn from
-    # NumPy's generator before: 3.7 / 7.6 cm / 81 %, two more draws of 100: 3.7 / 7.7 cm /
-    # 84 %, 3.5 / 7.1 cm / 83 %). A face pressed flat on a link hides the
+    # measured here: median 3.6 cm, p95 7.5 cm, link right 83 % with the tie-break (the
+    # default; 3.9 / 7.9 cm / 76 % without it), three draws of 100: 3.4-3.6 cm / 7.5-8.9 cm /
+    # 83-89 % (86.3 % over 300, against 82.0 %). The point lies 3-7 cm from MuJoCo's towards
+    # the camera (median 3.3 cm along that direction, 0.9 cm along the link), on the part of
+    # the link the box hides; where the box also covers the next link (most often link 6
+    # between links 5 and 7) that link ties and may win. A face pressed flat on a link hides the
     # touch: in the image the box's edge runs along the link's side for the box's whole
     # width, at depth-space distance 0 from the padded link wherever it is, so the camera
     # tells neither where along the edge nor where round the link the face touches. The
@@ -241,18 +269,21 @@ def test_box_contact_point_and_link_against_mujoco() -> None:
     # the other: the real surface point nearest to the obstacle point's viewing ray (its hidden
     # extent) instead of the point itself, boxes 3.7 -> 2.0 cm median, hands 0.9 -> 2.2 cm;
     # ranking tied candidates by the depth-space distance to the unpadded robot, box links
-    # 82 -> 93 %, hand links 94.3 -> 82 %
+    # 82 -> 93 %, hand links 94.3 -> 82 %; the surface point nearest to the obstacle pixel's
+    # ray behind its measured depth with a cost on the hidden length (0, 0.1, 0.3 per m):
+    # 4.6-4.9 cm against 3.9 cm on seed 0
     errors, right, right2 = _box_results()
     assert np.median(errors) <= 0.05
     assert np.percentile(errors, 95) <= 0.10
-    assert np.mean(right) >= 0.75
-    # the touched link among the first two candidates: 100 % here, 97.7 % over three draws of 100
+    assert np.mean(right) >= 0.8
+    # the touched link among the first two candidates: 100 % here, 97.7 % over three draws of
+    # 100 (before the tie-break)
     assert np.mean(right2) >= 0.95
 
 
 @pytest.mark.xfail(
-    reason="issue 4 bars not met for a box: median 3.9 cm > 2 cm, p95 7.9 cm > 4 cm, link "
-    "right 76 % < 95 % (see test_box_contact_point_and_link_against_mujoco)",
+    reason="issue 4 bars not met for a box: median 3.6 cm > 2 cm, p95 7.5 cm > 4 cm, link "
+    "right 83 % < 95 % (see test_box_contact_point_and_link_against_mujoco)",
     strict=False,
 )
 def test_box_contact_point_meets_the_issue_bars() -> None:
@@ -409,6 +440,8 @@ def test_bad_input_gives_clear_errors_or_no_contact(scene: Scene) -> None:
     for bad_tol in (-0.01, float("nan"), float("inf")):
         with pytest.raises(InputError, match="tie_tol"):
             ContactLocalizer(w.robot, tie_tol=bad_tol)
+        with pytest.raises(InputError, match="tie_padding must be a finite length"):
+            ContactLocalizer(w.robot, tie_padding=bad_tol)
     k = scene.cam.intrinsics
     # all-invalid frames: no contact point, said so
     for bad in (np.zeros(k.shape, np.float32), np.full(k.shape, np.nan, np.float32)):

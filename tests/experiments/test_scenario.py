@@ -153,6 +153,8 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
         ({"cameras": [{"width": 0, "height": 0}]}, r"cameras\[0\]: width and height must be > 0"),
         ({"localization": {"rho": -1.0}}, r"localization.rho: must be > 0 \[m\], got -1.0"),
         ({"localization": {"padding": -0.01}}, r"localization.padding: must be >= 0 \[m\]"),
+        ({"localization": {"tie_padding": -0.01}}, r"localization.tie_padding: must be >= 0"),
+        ({"localization": {"tie_break": 1}}, r"localization.tie_break: expected true or false"),
         (
             {"localization": {"backend": "gpu"}},
             r"localization.backend: 'gpu' unknown; choose from auto, numpy, numba, cuda",

@@ -61,6 +61,25 @@ class Intrinsics:
         a.setflags(write=False)
         return a
 
+    def cropped(self, y0: int, y1: int, x0: int, x1: int) -> Intrinsics:
+        """The intrinsics of the window of rows ``y0..y1`` and columns ``x0..x1`` (inclusive)
+        of this camera's image: the same rays, the principal point moved by ``(x0, y0)``."""
+        if not (0 <= y0 <= y1 < self.height and 0 <= x0 <= x1 < self.width):
+            raise InputError(
+                f"window rows {y0}..{y1}, columns {x0}..{x1} is not inside the "
+                f"{self.width}x{self.height} image"
+            )
+        return Intrinsics(
+            x1 - x0 + 1,
+            y1 - y0 + 1,
+            self.fx,
+            self.fy,
+            self.cx - x0,
+            self.cy - y0,
+            self.near,
+            self.far,
+        )
+
     def scaled(self, width: int, height: int) -> Intrinsics:
         """The same field of view at another resolution."""
         sx, sy = width / self.width, height / self.height

@@ -115,6 +115,8 @@ class FilteredFrame:
         q: (n,) configuration the robot was removed at [rad].
         max_depth: the "no obstacle" value of ``depth`` [m].
         seconds: time spent filtering [s] (not counting the virtual render).
+        source: the frame it was filtered from (None: not kept), for filtering it again with
+            another padding (:class:`~coexist.depth.localizer.ContactLocalizer`'s tie-break).
     """
 
     t: float
@@ -124,6 +126,7 @@ class FilteredFrame:
     q: np.ndarray  # (n,)
     max_depth: float
     seconds: float = 0.0
+    source: DepthFrame | None = None
 
     @property
     def obstacle(self) -> np.ndarray:
@@ -209,6 +212,30 @@ class RobotFilter:
             return
         self.backgrounds[background.camera.name] = background
 
+    def cropped(
+        self, camera: Camera, window: tuple[int, int, int, int]
+    ) -> tuple[RobotFilter, Camera]:
+        """A filter with these settings for the window ``(y0, y1, x0, x1)`` (rows and columns,
+        inclusive) of ``camera``'s images, and the camera of that window (the same name; its
+        background, if any, cropped alike): filtering a crop of a frame with it gives the crop
+        of the whole frame's filtering, up to the grey opening's border pixels."""
+        y0, y1, x0, x1 = window
+        cam = Camera(camera.intrinsics.cropped(y0, y1, x0, x1), camera.pose, camera.name)
+        bg = self.backgrounds.get(camera.name)
+        backgrounds = (
+            [] if bg is None else [BackgroundModel(bg.depth[y0 : y1 + 1, x0 : x1 + 1], cam)]
+        )
+        out = RobotFilter(
+            self.backend,
+            self.max_depth_for(camera),
+            self.surface_tol,
+            self.rim_tol,
+            self.background_margin,
+            self.open_radius,
+            backgrounds,
+        )
+        return out, cam
+
     def max_depth_for(self, camera: Camera) -> float:
         """The "no obstacle" depth used for ``camera`` [m]."""
         return float(camera.intrinsics.far if self.max_depth is None else self.max_depth)
@@ -252,7 +279,7 @@ class RobotFilter:
             **extra,
         )
         out = FilteredFrame(
-            frame.t, df, labels, cam, virtual.q, md, seconds=time.perf_counter() - t0
+            frame.t, df, labels, cam, virtual.q, md, time.perf_counter() - t0, frame
         )
         if found:  # the backend knows the obstacles' bounding box: no scan for it later
             object.__setattr__(out, "_obstacle_box", found[0])

@@ -13,7 +13,9 @@ configuration as often as needed: it re-renders the robot and measures against t
 filtered frame of every camera. :meth:`ContactLocalizer.localize` does both in one call.
 
 Several contacts (Remark 1): every connected region of a link's pixels closer than ``d_th`` to
-an obstacle gives one point (its nearest pixel). Several cameras (Remark 3): the candidates of
+an obstacle gives one point (its nearest pixel). Candidates of different links tied at the
+nearest distance (the obstacle inside both links' padding) are told apart with a finer padding
+(``tie_padding``). Several cameras (Remark 3): the candidates of
 all cameras are fused: points on the same link within ``fuse_radius`` of each other are one
 contact, the one of smallest distance kept.
 
@@ -163,6 +165,18 @@ class ContactLocalizer:
             hands against MuJoCo's contacts the p95 error went from 3.4-4.7 to 2.6-3.6 cm,
             medians alike (5 cm: 2.3-3.6 cm, but boxes pressed flat on a link 0.9 cm worse
             in median, 10 cm: 0.1 cm; ``tests/depth/test_localizer.py``).
+        tie_padding: padding of the tie-break [m] (None: none, the ranking by ``direct_tol``
+            alone). Where candidates of two or more links tie at the nearest distance (within
+            ``tie_tol``: an obstacle inside the padding of both, e.g. a hand beside a joint),
+            the frame is filtered again with the robot padded by this much and the distances
+            to those links measured again: the link nearer by more than 1 mm comes first.
+            The padding that removes the robot reliably also removes the part of the
+            obstacle nearest to the surface, which is what tells the touched link from its
+            neighbour. 1 cm: on 600 hands (``tests/depth``) the link right 94.3 -> 96.8 %,
+            on 300 boxes 82 -> 86 %; KUKA's CAD meshes of the LWR4+ behind our meshes padded
+            by 1 cm leave no pixel as obstacle (5 mm: 2.6 % in median). Each frame is filtered
+            again only in a window round the tied candidates (the raw frame is kept in
+            ``FilteredFrame.source``).
         update_threads: CPU threads the numba kernels of :meth:`update` may use (None: numba's
             setting). The multi-rate step is small work run next to a control loop and a
             vision thread: one thread (the default) is faster there than a thread team.
@@ -184,6 +198,7 @@ class ContactLocalizer:
         tie_tol: float = 0.005,
         direct_tol: float = 0.1,
         label_surface: bool = False,
+        tie_padding: float | None = 0.01,
         update_threads: int | None = 1,
     ) -> None:
         self.backend = get_backend(backend)
@@ -205,6 +220,12 @@ class ContactLocalizer:
         self.direct_tol = float(direct_tol)
         self.label_surface = bool(label_surface)
         self._tie_radius_px = 40
+        if tie_padding is not None and not 0 <= tie_padding < float("inf"):
+            raise InputError(
+                f"tie_padding must be a finite length >= 0 [m] or None, got {tie_padding}"
+            )
+        self.tie_padding = None if tie_padding is None else float(tie_padding)
+        self._fine = None if tie_padding is None else self.renderer.with_padding(tie_padding)
         self.filter_ = robot_filter or RobotFilter(self.backend)
         self.history = history
         links = self.renderer.link_names
@@ -421,7 +442,7 @@ class ContactLocalizer:
             t_contact += time.perf_counter() - t1
             min_d = min(min_d, summary[1])
         t1 = time.perf_counter()
-        points = self._fuse(candidates)
+        points = self._fuse(candidates, self._tie_winner(q, candidates))
         t_contact += time.perf_counter() - t1
         if not names:
             status = "no filtered frame"
@@ -517,11 +538,82 @@ class ContactLocalizer:
             J,
         )
 
-    def _fuse(self, candidates: list[ContactPoint]) -> tuple[ContactPoint, ...]:
-        kept: list[ContactPoint] = []
-        # nearest first; distances equal within tie_tol rank by the direct distance
+    def _tie_winner(self, q: np.ndarray, candidates: list[ContactPoint]) -> str | None:
+        """The link that the finer padding puts nearest among the links tied at the nearest
+        distance (None: no tie, no tie-break, or no link nearer by more than 1 mm)."""
+        if self._fine is None or len(candidates) < 2:
+            return None
         tol = max(self.tie_tol, 1e-9)
-        for c in sorted(candidates, key=lambda c: (np.floor(c.distance / tol), c.direct_distance)):
+        first = min(np.floor(c.distance / tol) for c in candidates)
+        tied = [c for c in candidates if np.floor(c.distance / tol) == first]
+        links = list(dict.fromkeys(c.link for c in tied))
+        if len(links) < 2:
+            return None
+        fine = dict.fromkeys(links, float("inf"))
+        for name in dict.fromkeys(c.camera for c in tied):
+            seeds = [c for c in tied if c.camera == name]
+            for link, d in self._fine_distances(q, name, links, seeds).items():
+                fine[link] = min(fine[link], d)
+        order = sorted(links, key=fine.__getitem__)
+        # 1 mm: below it the two are equal to the sensor (its noise is a few mm at 2 m)
+        return order[0] if fine[order[1]] - fine[order[0]] > 1e-3 else None
+
+    def _fine_distances(
+        self, q: np.ndarray, camera: str, links: list[str], seeds: list[ContactPoint]
+    ) -> dict[str, float]:
+        """Per link of ``links``, the smallest depth-space distance [m] at ``q`` to the
+        obstacles of ``camera``'s last frame with the robot padded by ``tie_padding``, around
+        the pixels of the tied candidates ``seeds`` (of that camera): that window of the frame
+        filtered again at the frame's configuration and measured at ``q`` ({}: the frame's raw
+        depth was not kept)."""
+        filtered = self._filtered[camera]
+        fine_r = self._fine
+        if filtered.source is None or fine_r is None:
+            return {}
+        cam = filtered.camera
+        k = cam.intrinsics
+        us, vs = [c.pixel[0] for c in seeds], [c.pixel[1] for c in seeds]
+        z = min(
+            float(cam.world_to_camera[2, :3] @ c.robot_position + cam.world_to_camera[2, 3])
+            for c in seeds
+        )
+        # two surveillance windows round the seeds (at their depth, the padding's 2-3 cm
+        # nearer: a few pixels of margin): their pixels' windows, and the robot pixels whose
+        # removal decides what in those windows is obstacle
+        win = self.rho * max(k.fx, k.fy) / max(z - self.rho, 0.05)
+        reach = 2 * int(np.ceil(win)) + 4
+        window = (
+            max(min(vs) - reach, 0),
+            min(max(vs) + reach, k.height - 1),
+            max(min(us) - reach, 0),
+            min(max(us) + reach, k.width - 1),
+        )
+        y0, y1, x0, x1 = window
+        filt, crop = self.filter_.cropped(cam, window)
+        frame = DepthFrame(filtered.t, filtered.source.depth[y0 : y1 + 1, x0 : x1 + 1], crop)
+        fine_f = filt.apply(frame, fine_r.render(filtered.q, crop, surface=False))
+        v_now = fine_r.render(q, crop, surface=False)
+        cand = np.array([n in links for n in fine_r.link_names], dtype=np.bool_)
+        di = depth_distances(v_now, fine_f, cand, self.rho, self.backend)
+        dist, ids = di.distance, v_now.link_id
+        out = {}
+        for link in links:
+            d = dist[ids == fine_r.link_index[link]]
+            out[link] = float(d.min()) if d.size else float("inf")
+        return out
+
+    def _fuse(
+        self, candidates: list[ContactPoint], winner: str | None = None
+    ) -> tuple[ContactPoint, ...]:
+        kept: list[ContactPoint] = []
+        # nearest first; distances equal within tie_tol rank by the tie-break's link, then by
+        # the direct distance
+        tol = max(self.tie_tol, 1e-9)
+
+        def key(c: ContactPoint) -> tuple[float, bool, float]:
+            return np.floor(c.distance / tol), c.link != winner, c.direct_distance
+
+        for c in sorted(candidates, key=key):
             if any(
                 k.link == c.link and norm(k.position - c.position) < self.fuse_radius for k in kept
             ):

@@ -261,6 +261,8 @@ class VirtualRenderer:
             raise InputError(f"padding must be a finite length >= 0 [m], got {bad}")
         self.znear = float(znear)
         self.cull = bool(cull)
+        self.cell = float(cell)
+        self._geometry = geometry
         padded, surface = [], []
         self._surface_tris: dict[str, np.ndarray] = {}
         for g in geometry:
@@ -283,6 +285,13 @@ class VirtualRenderer:
         }
         self._padded = _MeshSet(padded)
         self._surface = _MeshSet(surface)
+
+    def with_padding(self, padding: float | Mapping[str, float]) -> VirtualRenderer:
+        """A renderer of the same robot, geometry, backend, cell and culling with another
+        ``padding`` [m]."""
+        return VirtualRenderer(
+            self.robot, padding, self.backend, self.cell, self._geometry, self.znear, self.cull
+        )
 
     @property
     def n_faces(self) -> tuple[int, int]:

@@ -656,6 +656,7 @@ def _run_scenario(
             rho=lc.rho,
             backend=backend,
             history=history,
+            tie_padding=lc.tie_padding if lc.tie_break else None,
         )
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         obs_force = _force_observer(sc, model)

@@ -211,6 +211,12 @@ class LocalizationConfig:
     # loop's thread, with the same latency and the same results, only slower
     threaded: bool = True
     background: bool = True  # model the empty scene so table/walls are not obstacles
+    # the camera's own tie-break of candidates of two links at the nearest distance (filtered
+    # again with the robot padded by tie_padding [m]; ContactLocalizer); off in runs by
+    # default: the residual ranks the candidates there (the `paper` metrics are the same with
+    # it, at about 1 ms more per localisation)
+    tie_break: bool = False
+    tie_padding: float = 0.01
     # beyond the paper: refine the depth-space point with the residual (ContactRefiner)
     residual_refine: bool = True
     refine_prior_std: float = 0.05  # spread of the depth point around the contact [m]
@@ -412,6 +418,10 @@ def _validate(sc: Scenario) -> None:
         raise ConfigError(f"localization.rho: must be > 0 [m], got {sc.localization.rho}")
     if not sc.localization.padding >= 0:
         raise ConfigError(f"localization.padding: must be >= 0 [m], got {sc.localization.padding}")
+    if not sc.localization.tie_padding >= 0:
+        raise ConfigError(
+            f"localization.tie_padding: must be >= 0 [m], got {sc.localization.tie_padding}"
+        )
     from coexist.depth.backends import backend_names
 
     backends = ("auto", *backend_names())
