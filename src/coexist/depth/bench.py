@@ -130,7 +130,8 @@ def bench_contact() -> list[Figure]:
             "contact.frame_ms_2cams",
             "ms",
             time_call(lambda: loc.localize(q_now, frames, q_frames=qf), "ms", 50, 1),
-            note=f"{fast}, two 512x424 cameras, candidates fused",
+            note=f"{fast}, two 512x424 cameras, candidates fused (the second camera sees the hand "
+            "tie links 5 and 6 with link 4: the tie-break's second filtering included)",
         )
     )
     return figures

@@ -591,8 +591,13 @@ class ContactLocalizer:
         y0, y1, x0, x1 = window
         filt, crop = self.filter_.cropped(cam, window)
         frame = DepthFrame(filtered.t, filtered.source.depth[y0 : y1 + 1, x0 : x1 + 1], crop)
-        fine_f = filt.apply(frame, fine_r.render(filtered.q, crop, surface=False))
-        v_now = fine_r.render(q, crop, surface=False)
+        if np.array_equal(filtered.q, q):
+            v_frame = v_now = fine_r.render(q, crop, surface=False)
+        elif self.backend.render_many is not None:  # both at once (numba: a thread each)
+            v_frame, v_now = fine_r.render_many([filtered.q, q], crop)
+        else:
+            v_frame, v_now = (fine_r.render(x, crop, surface=False) for x in (filtered.q, q))
+        fine_f = filt.apply(frame, v_frame)
         cand = np.array([n in links for n in fine_r.link_names], dtype=np.bool_)
         di = depth_distances(v_now, fine_f, cand, self.rho, self.backend)
         dist, ids = di.distance, v_now.link_id
