@@ -289,8 +289,10 @@ def _point_dict(c: ContactPoint) -> dict[str, object]:
 
 
 def cmd_localize(args: argparse.Namespace) -> int:
-    from coexist.depth.localizer import ContactLocalizer
+    from coexist.depth.distances import DEFAULT_RHO
+    from coexist.depth.localizer import DEFAULT_TIE_PADDING, ContactLocalizer
     from coexist.depth.recorded_views import CameraViews, localize_camera_views, plot_views
+    from coexist.depth.virtual import DEFAULT_PADDING
 
     plot = output_file(args.plot) if args.plot else None  # a bad path said before the work
     robot = _robot(args)
@@ -317,8 +319,14 @@ def cmd_localize(args: argparse.Namespace) -> int:
             name = f"{name}_{i}"
         cameras.append(CameraViews(views, pose, name))
     links = args.links.split(",") if args.links else None
-    sizes = {k: v for k, v in (("padding", args.padding), ("rho", args.rho)) if v is not None}
-    loc = ContactLocalizer(robot, candidate_links=links, **sizes)
+    tie = DEFAULT_TIE_PADDING if args.tie_padding is None else args.tie_padding
+    loc = ContactLocalizer(
+        robot,
+        candidate_links=links,
+        padding=DEFAULT_PADDING if args.padding is None else args.padding,
+        rho=DEFAULT_RHO if args.rho is None else args.rho,
+        tie_padding=None if tie < 0 else tie,
+    )
     results = localize_camera_views(loc, cameras, background)
     print(
         f"{', '.join(args.folder)}: {len(results)} frame(s), robot {robot.name}, candidate links "
@@ -520,6 +528,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--links", help="comma-separated candidate links (default: the robot's)")
     c.add_argument("--padding", type=float, help="link padding [m] (default 0.03)")
     c.add_argument("--rho", type=float, help="surveillance cube's half-side [m] (default 0.1)")
+    c.add_argument(
+        "--tie-padding",
+        type=float,
+        help="padding of the tie-break of links tied at the nearest distance [m] (default "
+        "0.01; -1: no tie-break, the paper's ranking)",
+    )
     c.add_argument("--json", help="write every frame's contact points to this file")
     c.add_argument("--plot", help="draw every frame's obstacles and contact point (PNG)")
     c.set_defaults(fn=cmd_localize)

@@ -132,9 +132,10 @@ def test_localize_command_finds_the_touch(folder: _Folder, tmp_path: Path) -> No
     err = min(np.linalg.norm(np.array(touch["position_m"]) - t.position) for t in folder.truth)
     assert err < 0.02  # [m]; measured 1.1 cm (the example's in-memory frame: the same bar)
     assert touch["distance_m"] == 0.0  # the hand is inside the padding
-    # the inverse pose file with --camera-from-base: the same answer
+    # the inverse pose file with --camera-from-base, and no tie-break: the same answer
     out2 = tmp_path / "inv.json"
     inv = ["--pose", str(folder.root / "camera_from_base.txt"), "--camera-from-base"]
+    inv += ["--tie-padding", "-1"]
     assert main([*argv, *inv, "--frames", "touch", "--json", str(out2)]) == 0
     again = json.loads(out2.read_text())["frames"][0]["points"][0]
     assert again["link"] == "link4"

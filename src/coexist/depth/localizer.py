@@ -48,6 +48,9 @@ from coexist.errors import InputError, UnknownNameError
 from coexist.robot.description import RobotDescription
 from coexist.robot.model import RobotModel
 
+#: Default padding of the tie-break of candidates tied at the nearest distance [m].
+DEFAULT_TIE_PADDING = 0.01
+
 
 @dataclass(frozen=True, eq=False)
 class ContactPoint:
@@ -198,7 +201,7 @@ class ContactLocalizer:
         tie_tol: float = 0.005,
         direct_tol: float = 0.1,
         label_surface: bool = False,
-        tie_padding: float | None = 0.01,
+        tie_padding: float | None = DEFAULT_TIE_PADDING,
         update_threads: int | None = 1,
     ) -> None:
         self.backend = get_backend(backend)
