@@ -175,10 +175,12 @@ class ContactLocalizer:
             to those links measured again: the link nearer by more than 1 mm comes first.
             The padding that removes the robot reliably also removes the part of the
             obstacle nearest to the surface, which is what tells the touched link from its
-            neighbour. 1 cm: on 600 hands (``tests/depth``) the link right 94.3 -> 96.8 %,
+            neighbour. 1 cm: on 600 hands (``tests/depth``) the link right 94.3 -> 96.7 %,
             on 300 boxes 82 -> 86 %; KUKA's CAD meshes of the LWR4+ behind our meshes padded
-            by 1 cm leave no pixel as obstacle (5 mm: 2.6 % in median). Each frame is filtered
-            again only in a window round the tied candidates (the raw frame is kept in
+            by 1 cm leave no pixel as obstacle (5 mm: 2.6 % in median), and with the camera's
+            pose off by 5 mm and 0.2 degrees (1 cm, 0.5 degrees; 2 cm, 0.8 degrees) 300 hands
+            were right in 96.0 % against 95.0 % without it (93.7 / 93.0; 74.3 / 73.7). Only
+            a window round the tied candidates is filtered again (the raw frame is kept in
             ``FilteredFrame.source``).
         update_threads: CPU threads the numba kernels of :meth:`update` may use (None: numba's
             setting). The multi-rate step is small work run next to a control loop and a
