@@ -408,9 +408,12 @@ def test_multi_rate_multi_camera_and_several_contacts(scene: Scene) -> None:
     both = loc.localize(
         q, [frame, DepthFrame(0.05, frame.depth, Camera(KINECT_V2, scene.cam.pose, "copy"))]
     )
-    assert len({p.link for p in both.points}) == len(both.points) or len(both.points) >= 1
-    near = [p for p in both.points if np.linalg.norm(p.position - first.contact.position) < 0.05]
-    assert len(near) == 1  # the two views of one contact are one point
+    # (a second camera at the same pose with the same frame: each of its candidates is one of
+    # the first camera's, fused into it; the hand may give candidates on two links)
+    assert [p.link for p in both.points] == [p.link for p in first.points]
+    for a, b in zip(both.points, first.points, strict=True):
+        np.testing.assert_allclose(a.position, b.position, atol=1e-9)
+    assert {p.camera for p in both.points} == {scene.cam.name}  # the first of equals is kept
     assert cam2.name == "kinect2"
     # Remark 1: every under-threshold region is a point, sorted by distance
     d = [p.distance for p in first.points]

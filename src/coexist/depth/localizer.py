@@ -376,7 +376,13 @@ class ContactLocalizer:
                     continue
                 self._filtered.clear()
                 self.filter(frame, q)
-                self.update(q)
+                res = self.update(q)
+                if self._fine is not None and res.points:  # the tie-break's kernels, at a
+                    # configuration other than the frame's, on update()'s threads
+                    moved = q.copy()
+                    moved[0] += 1e-3
+                    with self._threads():
+                        self._fine_distances(moved, cam.name, [res.points[0].link], [res.points[0]])
         finally:
             self._filtered.clear()
             self._filtered.update(kept)
