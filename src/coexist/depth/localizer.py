@@ -549,14 +549,17 @@ class ContactLocalizer:
             J,
         )
 
+    def _tie_class(self, c: ContactPoint) -> float:
+        """Candidates of one class tie: their distances are equal within ``tie_tol``."""
+        return float(np.floor(c.distance / max(self.tie_tol, 1e-9)))
+
     def _tie_winner(self, q: np.ndarray, candidates: list[ContactPoint]) -> str | None:
         """The link that the finer padding puts nearest among the links tied at the nearest
         distance (None: no tie, no tie-break, or no link nearer by more than 1 mm)."""
         if self._fine is None or len(candidates) < 2:
             return None
-        tol = max(self.tie_tol, 1e-9)
-        first = min(np.floor(c.distance / tol) for c in candidates)
-        tied = [c for c in candidates if np.floor(c.distance / tol) == first]
+        first = min(self._tie_class(c) for c in candidates)
+        tied = [c for c in candidates if self._tie_class(c) == first]
         links = list(dict.fromkeys(c.link for c in tied))
         if len(links) < 2:
             return None
@@ -624,10 +627,9 @@ class ContactLocalizer:
         kept: list[ContactPoint] = []
         # nearest first; distances equal within tie_tol rank by the tie-break's link, then by
         # the direct distance
-        tol = max(self.tie_tol, 1e-9)
 
         def key(c: ContactPoint) -> tuple[float, bool, float]:
-            return np.floor(c.distance / tol), c.link != winner, c.direct_distance
+            return self._tie_class(c), c.link != winner, c.direct_distance
 
         for c in sorted(candidates, key=key):
             if any(
