@@ -54,3 +54,39 @@ def test_fit_a_camera_pose_recovers_the_true_pose() -> None:
     d0, _ = result.shift_from(rough.pose)
     assert d0 > 0.02  # it moved from the rough pose ...
     assert d < 0.003 and np.degrees(a) < 0.1  # ... to the true one [m], [deg]
+
+
+def test_random_scenarios_are_valid_scenario_files(tmp_path: Path) -> None:
+    import tomllib
+
+    from coexist.experiments.run import run
+    from coexist.robot import load_description
+    from coexist.sim.scenario import load_scenario
+
+    mod = _module("random_scenarios")
+    for robot in ("lwr4p", "panda"):
+        axes = mod.link_axes(robot)
+        links = set(load_description(robot).contact_links)
+        assert axes and set(axes) <= links
+        for seed in range(3):
+            data = mod.draw_scenario(robot, seed)
+            path = tmp_path / f"{robot}_{seed}.toml"
+            path.write_text(mod.to_toml(data))
+            assert tomllib.loads(path.read_text()) == data  # the TOML says what was drawn
+            sc = load_scenario(path)  # and is a valid scenario
+            assert len(sc.pushers) == 2
+            for p, cap in zip(sc.pushers, ((8, 12), (30, 40)), strict=True):
+                push = p.pushes[0]
+                d = np.array(push.direction)
+                assert abs(np.linalg.norm(d) - 1) < 1e-3 and abs(d[2]) < 1e-9  # horizontal
+                assert cap[0] <= push.max_force <= cap[1]
+                centre, axis, half = axes[push.link]
+                off = np.array(push.point) - centre  # on the link's long axis, inside it
+                assert abs(off @ axis) <= 0.6 * half + 1e-3
+                assert np.linalg.norm(off - (off @ axis) * axis) < 1e-3
+            eye = np.array(sc.cameras[0].eye) - np.array(sc.cameras[0].target)
+            assert 2.0 - 1e-3 <= np.hypot(eye[0], eye[1]) <= 2.6 + 1e-3
+    # one runs (shortened: the light push's approach and touch)
+    m = run(tmp_path / "lwr4p_0.toml", tmp_path / "out", duration=4.0, progress=False)
+    assert m["detection.true_events"] >= 1 and m["detection.false_alarms"] == 0
+    assert mod.expected_states(m)[0]  # relax during the light push
