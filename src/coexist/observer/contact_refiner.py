@@ -405,6 +405,15 @@ class ContactRefiner:
                     held = per_link.get(name)
                     if held is None or f[0] + extra < held[0][0] + held[3]:
                         per_link[name] = (f, prior, link, extra, spread)
+            # the fine pass only round the cheapest coarse sample. A strong force's cost valley
+            # is narrower than the 2 cm samples (15 N: 0.13 whitened units at the touch, 8.8
+            # at the sample 1.8 cm off), so which link's samples fall nearest is partly luck;
+            # fine-passing every link's cheapest sample instead found the touched link on 300
+            # synthetic single-point pushes in 93.7 against 85.3 % (LWR4+; Panda 98.0 / 94.3),
+            # but in closed loop the touches two links explain alike (boxes, a hand bouncing
+            # between links) went more often to the untouched one: `paper` seeds 0-4 link
+            # accuracy 94.8-95.9 against 94.7-97.9 %, `panda` 87.6 / 89.0, `paper_2cams`
+            # 95.7 / 96.7. Not kept
             coarse = min(found_on.values(), key=lambda f: f[0])
             found = _plus(
                 self._fine_pass(kin, q, r, prior, link, coarse, stay_on, track, spread), extra
