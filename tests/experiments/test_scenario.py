@@ -128,6 +128,10 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
             r"localization.refine_other_link_cost: must be a finite number >= 0",
         ),
         (
+            {"localization": {"refine_relink_margin": -0.5}},
+            r"localization.refine_relink_margin: must be a number >= 0, or -1 \(off\)",
+        ),
+        (
             {"localization": {"refine_camera_std": float("nan")}},
             r"localization.refine_camera_std: must be a finite number, got nan",
         ),
@@ -219,6 +223,19 @@ def test_refiner_residual_noise_comes_from_the_calibration_run():
     assert refiner_residual_std(given, std) == pytest.approx(0.3)
     per_joint = parse_scenario({"localization": {"refine_residual_std": list(std)}})
     np.testing.assert_allclose(refiner_residual_std(per_joint, None), std)
+
+
+def test_the_refiners_relink_margin_from_toml(tmp_path):
+    import math
+
+    from coexist.experiments.runner import make_refiner
+    from coexist.robot import load_robot
+
+    model = load_robot("lwr4p")
+    assert make_refiner(parse_scenario({}), model).relink_margin == 4.0
+    path = tmp_path / "s.toml"
+    path.write_text("[localization]\nrefine_relink_margin = -1\n")  # off
+    assert math.isinf(make_refiner(load_scenario(path), model).relink_margin)
 
 
 def test_a_calibration_error_is_applied_and_the_fit_removes_it():

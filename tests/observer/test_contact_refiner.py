@@ -281,6 +281,9 @@ def test_bad_input(lwr, refiner):
         ContactRefiner(model, min_push_cos=2.0)
     with pytest.raises(InputError, match="other_link_cost"):
         ContactRefiner(model, other_link_cost=-1.0)
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(InputError, match="relink_margin"):
+            ContactRefiner(model, relink_margin=bad)
     with pytest.raises(UnknownNameError, match="link3"):
         refiner.refine(Q, np.zeros(7), np.zeros(3), link="link1")
     with pytest.raises(InputError, match="one per prior"):
@@ -352,3 +355,39 @@ def test_compiled_search_is_the_numpy_search(lwr, refiner, monkeypatch):
             assert a.link == b.link
             np.testing.assert_allclose(a.position, b.position, atol=1e-12)
             assert a.cost == pytest.approx(b.cost, rel=1e-9, abs=1e-12)
+
+
+def test_strong_pushes_stay_on_their_link_despite_the_coarse_samples(lwr):
+    # a strong force's cost valley is narrower than the coarse samples (2 cm), so the coarse
+    # pass alone can rank another link first; relink_margin fine-searches every link's
+    # cheapest coarse sample too. 200 single-point pushes of 5-40 N at random configurations
+    # and surface points of links 3-7, the residual with 0.08 Nm of noise, the camera's point
+    # 1.5 cm off on the touched link; measured: the touched link in 90.0 % against 84.5 % with
+    # the coarse pass's link alone (inf). Refiner settings as the runs' (docs/scenarios.md)
+    import math
+
+    model = RobotModel(lwr)
+    kw = {
+        "residual_std_nm": 0.08,
+        "prior_std_m": 0.05,
+        "radius": 0.45,
+        "min_push_cos": 0.6,
+        "other_link_cost": 0.5,
+    }
+    new, old = ContactRefiner(model, **kw), ContactRefiner(model, relink_margin=math.inf, **kw)
+    rng = np.random.default_rng(7)
+    right: dict[float, list[bool]] = {new.relink_margin: [], old.relink_margin: []}
+    for _ in range(200):
+        q = model.random_configuration(rng, 0.2)
+        link = lwr.contact_links[rng.integers(len(lwr.contact_links))]
+        sp = sample_surface_point(model, q, link, rng)
+        t = np.cross(sp.normal, rng.standard_normal(3))
+        F = rng.uniform(5, 40) * (-sp.normal + 0.3 * rng.uniform() * t / np.linalg.norm(t))
+        r = model.contact_jacobian(q, link, sp.position).T @ F + rng.normal(0, 0.08, model.n)
+        prior = sp.position + rng.normal(0, 0.015, 3)
+        for ref in (new, old):
+            res = ref.refine(q, r, prior, link)
+            right[ref.relink_margin].append(res is not None and res.link == link)
+    a, b = np.mean(right[new.relink_margin]), np.mean(right[old.relink_margin])
+    print(f"touched link: {a * 100:.1f} % (coarse pass's link alone: {b * 100:.1f} %)")
+    assert a >= 0.88 and a >= b + 0.03

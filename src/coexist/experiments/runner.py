@@ -27,6 +27,7 @@ speed; wall-clock timings of each stage are measured and reported alongside.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import threading
@@ -491,6 +492,7 @@ def make_refiner(
         "switch_cost": lc.refine_switch_cost,
         "other_link_cost": lc.refine_other_link_cost,
         "track_std_m": lc.refine_track_std,
+        "relink_margin": math.inf if lc.refine_relink_margin < 0 else lc.refine_relink_margin,
     }
     kwargs.update(overrides)
     return ContactRefiner(model, **kwargs)

@@ -46,17 +46,20 @@ def bench_observer() -> list[Figure]:
             note="residual + detection + contact Jacobian + force estimate, 7 joints",
         ),
         Figure("observer.residual_only_us", "us", time_call(observer_only)),
-        _refine_figure(robot, rng),
+        *_refine_figures(robot, rng),
     ]
 
 
-def _refine_figure(robot: RobotModel, rng: np.random.Generator) -> Figure:
+def _refine_figures(robot: RobotModel, rng: np.random.Generator) -> list[Figure]:
     """``observer.refine_ms``: one ContactRefiner search (a press on link 6, the camera's
-    point 6 cm off), the coarse and the fine pass."""
+    point 6 cm off), the coarse and the fine passes; ``observer.refine_one_fine_pass_ms``:
+    the same with only the coarse best fine-searched (``relink_margin=inf``), timed in the
+    same run."""
+    import math
+
     from coexist.experiments.observer_validation import sample_surface_point
     from coexist.observer import ContactRefiner
 
-    refiner = ContactRefiner(robot)
     cases = []
     for _ in range(16):
         q = robot.random_configuration(rng, margin=0.3)
@@ -64,15 +67,29 @@ def _refine_figure(robot: RobotModel, rng: np.random.Generator) -> Figure:
         r = robot.contact_jacobian(q, "link6", sp.position).T @ (-20.0 * sp.normal)
         d = rng.normal(size=3)
         cases.append((q, r, sp.position + 0.06 * d / np.linalg.norm(d)))
-    it = iter(range(10**12))
 
-    def refine() -> None:
-        q, r, prior = cases[next(it) % len(cases)]
-        refiner.refine(q, r, prior, "link6")
+    def timed(refiner: ContactRefiner) -> list[float]:
+        it = iter(range(10**12))
 
-    return Figure(
-        "observer.refine_ms",
-        "ms",
-        time_call(refine, unit="ms", repeat=100),
-        note="ContactRefiner.refine, LWR4+ links 3-7 within 0.2 m, 2 cm then 5 mm samples",
-    )
+        def refine() -> None:
+            q, r, prior = cases[next(it) % len(cases)]
+            refiner.refine(q, r, prior, "link6")
+
+        return time_call(refine, unit="ms", repeat=100)
+
+    note = "ContactRefiner.refine, LWR4+ links 3-7 within 0.2 m, 2 cm then 5 mm samples"
+    return [
+        Figure(
+            "observer.refine_ms",
+            "ms",
+            timed(ContactRefiner(robot)),
+            reference="observer.refine_one_fine_pass_ms",
+            note=note + ", a fine pass round each link's best",
+        ),
+        Figure(
+            "observer.refine_one_fine_pass_ms",
+            "ms",
+            timed(ContactRefiner(robot, relink_margin=math.inf)),
+            note=note + ", one fine pass",
+        ),
+    ]

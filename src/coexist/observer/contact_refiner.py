@@ -30,7 +30,12 @@ another link than the same contact's a tick ago pay ``switch_cost``, and
 ``(angle / push_std_rad)^2``, softly prefers forces along the inward normal (off by default).
 
 The surfaces are sampled once (area-uniform, fixed seed, ``spacing`` apart); a coarse pass over
-those samples is followed by a fine pass (``spacing / 4``) around the coarse best.
+those samples is followed by a fine pass (``spacing / 4``) around the coarse best, and around
+each other link's cheapest coarse sample: a strong force's cost valley is narrower than the
+coarse samples' spacing, so the coarse pass alone picks among links partly by where its samples
+happen to fall. Another link takes over from the coarse best's only when its fine pass is
+cheaper by more than ``relink_margin``: where two links explain the residual alike (a box on
+both, a hand bouncing between them) the first pass's link stays.
 """
 
 from __future__ import annotations
@@ -190,6 +195,16 @@ class ContactRefiner:
         push_std_rad: spread of the angle between the force and the inward normal [rad] (0:
             no such term): the cost gains ``(angle / push_std_rad)^2``, a prior that contacts
             push along the normal, within friction (the hard limit stays ``min_push_cos``).
+        relink_margin: how much cheaper [-] another link's best point after its own fine pass
+            must be than the coarse best's link's to replace it (``inf``: only the coarse best
+            is fine-searched). The cost is a chi-square: 4 is two standard deviations. A 15 N
+            push's cost is 0.13 at the touch and 8.8 at a coarse sample 1.8 cm off, so the
+            coarse pass can rank another link first; on 300 synthetic single-point pushes
+            with the camera's point 1.5 cm off (``tests/observer``) the touched link came out
+            in 89.3 % with 4 against 85.3 % with ``inf`` on the LWR4+ (Panda 96.0 / 94.3 %;
+            with 0, every link's fine minimum, 93.7 / 98.0 %, but in closed loop the touches
+            two links explain alike went more often to the untouched one: ``paper`` seeds 0-4
+            link accuracy 94.8-95.9 % against 94.7-97.9 %).
         seed: seed of the surface sampling (the samples are fixed at construction).
 
     Raises:
@@ -211,6 +226,7 @@ class ContactRefiner:
         switch_cost: float = 0.0,
         track_std_m: float = 0.0,
         push_std_rad: float = 0.0,
+        relink_margin: float = 4.0,
         seed: int = 0,
     ) -> None:
         sigma = np.asarray(residual_std_nm, dtype=float)
@@ -239,6 +255,8 @@ class ContactRefiner:
                 raise InputError(f"{name} must be a finite number >= 0, got {value}")
         if not -1.0 <= min_push_cos <= 1.0:
             raise InputError(f"min_push_cos must be in [-1, 1], got {min_push_cos}")
+        if not relink_margin >= 0:  # (inf allowed: NaN fails too)
+            raise InputError(f"relink_margin must be >= 0 (inf: off), got {relink_margin}")
         self.robot = robot
         desc = robot.description
         meshes: dict[str, list[TriMesh]] = {}
@@ -266,6 +284,7 @@ class ContactRefiner:
         self._inv_st2 = 1.0 / self.track_std_m**2 if self.track_std_m > 0 else 0.0
         self.push_std_rad = float(push_std_rad)
         self._inv_sa = 1.0 / self.push_std_rad if self.push_std_rad > 0 else 0.0
+        self.relink_margin = float(relink_margin)
         rng = np.random.default_rng(seed)
         self._coarse: dict[str, _Surface] = {}
         self._fine: dict[str, _Surface] = {}
@@ -405,19 +424,18 @@ class ContactRefiner:
                     held = per_link.get(name)
                     if held is None or f[0] + extra < held[0][0] + held[3]:
                         per_link[name] = (f, prior, link, extra, spread)
-            # the fine pass only round the cheapest coarse sample. A strong force's cost valley
-            # is narrower than the 2 cm samples (15 N: 0.13 whitened units at the touch, 8.8
-            # at the sample 1.8 cm off), so which link's samples fall nearest is partly luck;
-            # fine-passing every link's cheapest sample instead found the touched link on 300
-            # synthetic single-point pushes in 93.7 against 85.3 % (LWR4+; Panda 98.0 / 94.3),
-            # but in closed loop the touches two links explain alike (boxes, a hand bouncing
-            # between links) went more often to the untouched one: `paper` seeds 0-4 link
-            # accuracy 94.8-95.9 against 94.7-97.9 %, `panda` 87.6 / 89.0, `paper_2cams`
-            # 95.7 / 96.7. Not kept
             coarse = min(found_on.values(), key=lambda f: f[0])
-            found = _plus(
-                self._fine_pass(kin, q, r, prior, link, coarse, stay_on, track, spread), extra
-            )
+            found = self._fine_pass(kin, q, r, prior, link, coarse, stay_on, track, spread)
+            if math.isfinite(self.relink_margin):
+                # each other link's cheapest coarse sample, fine-searched too (the module
+                # docstring): it replaces the coarse best's link only when clearly cheaper
+                for other in found_on.values():
+                    if other is coarse:
+                        continue
+                    f = self._fine_pass(kin, q, r, prior, link, other, stay_on, track, spread)
+                    if f[0] + self.relink_margin < found[0]:
+                        found = f
+            found = _plus(found, extra)
             if best is None or found[0] < best[0]:
                 best, best_prior = found, prior
         if best is None:

@@ -241,6 +241,10 @@ class LocalizationConfig:
     # cumulative cost advantage another link needs before a contact moves to it
     # (LinkSwitchTest) [-]; 0: the cheapest link at every refinement
     refine_switch_evidence: float = 0.0
+    # how much cheaper another link's best point must be than the coarse pass's link's to
+    # replace it (ContactRefiner.relink_margin) [-]; -1: off (only the coarse pass's cheapest
+    # sample is fine-searched, as before 2026-12-18)
+    refine_relink_margin: float = 4.0
     # the camera's evidence for each of its candidates as a prior cost [m] (0: off): a
     # candidate pays (d^2 + (d_direct - min d_direct)^2) / std^2, d its depth-space distance,
     # d_direct the one without the occlusion rule (docs/scenarios.md)
@@ -455,6 +459,11 @@ def _validate(sc: Scenario) -> None:
         value = getattr(sc.localization, key)
         if not (math.isfinite(value) and value >= 0):
             raise ConfigError(f"localization.{key}: must be {what}, got {value}")
+    relink = sc.localization.refine_relink_margin
+    if not (relink >= 0 or relink == -1):
+        raise ConfigError(
+            f"localization.refine_relink_margin: must be a number >= 0, or -1 (off), got {relink}"
+        )
     if not 0 <= sc.localization.cell < sc.localization.padding + 0.02:
         raise ConfigError(
             f"localization.cell: must be >= 0 [m] (0: the full meshes) and small against the "
