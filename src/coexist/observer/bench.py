@@ -68,7 +68,7 @@ def _refine_figures(robot: RobotModel, rng: np.random.Generator) -> list[Figure]
         d = rng.normal(size=3)
         cases.append((q, r, sp.position + 0.06 * d / np.linalg.norm(d)))
 
-    def timed(refiner: ContactRefiner) -> list[float]:
+    def timed(refiner: ContactRefiner) -> np.ndarray:
         it = iter(range(10**12))
 
         def refine() -> None:
