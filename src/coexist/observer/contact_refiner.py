@@ -178,7 +178,14 @@ class ContactRefiner:
         radius: only surface points within this of the prior are searched [m].
         min_push_cos: smallest cosine between the force and the inward normal [-]: contacts
             push (some slack: the force of a rank-deficient ``J_c^T`` is only its observable
-            part).
+            part). Testing instead the most inward force that explains ``r`` alike (any part
+            added along a direction ``J_c^T`` cannot observe, as on the LWR4+'s link 3) was
+            measured with 0.6, the runs' value. Directions of lever arm under 2 cm: replayed,
+            ``panda`` strict link accuracy 85.4 -> 90.6 %, but closed loop ``paper`` seed 0
+            97.6 -> 94.1 % (the box's touches of link 6, which link 5 explains alike, went
+            more often to link 5); under 4.5 mm (exact rank loss only): closed loop ``panda``
+            89.0 -> 90.9 %, ``paper`` seeds 0-4 97.6, 97.8, 96.7, 97.9, 95.2 -> 97.0, 97.5,
+            96.9, 95.9, 95.0 % and the force error of seeds 1 and 4 over 10 %. Not kept.
         lever_tol_m: lever arms under this count as zero [m] (regularisation ``lever_tol_m^2``
             and the final estimate's SVD tolerance).
         other_link_cost: added to the cost of points on another link than the prior's [-]:
