@@ -77,9 +77,12 @@ def link_axes(robot: str) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     return out
 
 
-def draw_scenario(robot: str, seed: int, force_prior: str | None = None) -> dict[str, Any]:
+def draw_scenario(
+    robot: str, seed: int, force_prior: str | None = None, box: bool = False
+) -> dict[str, Any]:
     """The scenario of ``seed`` as the dictionary its TOML file holds (``force_prior``: the
-    ``[observer] force_prior`` to set, None: the default)."""
+    ``[observer] force_prior`` to set, None: the default; ``box``: the strong push made with
+    the paper's box, a 14 cm cube held by a person, instead of a hand)."""
     rng = np.random.default_rng(seed)
     base = ROBOTS[robot]
     target = np.array(base["target"])
@@ -120,12 +123,14 @@ def draw_scenario(robot: str, seed: int, force_prior: str | None = None) -> dict
         park = world_point - 0.8 * direction
         park[2] = max(park[2], 0.35)
         start, contact, release, end = times
+        pusher: dict[str, Any] = {"name": f"hand{i + 1}", "kind": "hand", "shape": "capsule"}
+        pusher["size"] = [0.045, 0.12]
+        if box and i == 1:  # as `paper`'s box: as compliant as a hand that holds it
+            pusher = {"name": "box", "kind": "box", "shape": "box", "size": [0.07, 0.07, 0.07]}
+            pusher |= {"compliance": 300.0, "contact_mass": 0.1}
         sc["pushers"].append(
-            {
-                "name": f"hand{i + 1}",
-                "kind": "hand",
-                "shape": "capsule",
-                "size": [0.045, 0.12],
+            pusher
+            | {
                 "axis": direction.round(4).tolist(),
                 "park": park.round(3).tolist(),
                 "mass": 0.3,
@@ -201,10 +206,11 @@ def main() -> None:
     ap.add_argument(
         "--force-prior", choices=("none", "normal"), help="[observer] force_prior of every run"
     )
+    ap.add_argument("--box", action="store_true", help="the strong push with the paper's box")
     args = ap.parse_args()
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.n):
-        sc = draw_scenario(args.robot, seed, args.force_prior)
+        sc = draw_scenario(args.robot, seed, args.force_prior, args.box)
         folder = args.out / sc["name"]
         folder.mkdir(parents=True, exist_ok=True)
         text = to_toml(sc)

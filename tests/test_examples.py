@@ -86,6 +86,11 @@ def test_random_scenarios_are_valid_scenario_files(tmp_path: Path) -> None:
                 assert np.linalg.norm(off - (off @ axis) * axis) < 1e-3
             eye = np.array(sc.cameras[0].eye) - np.array(sc.cameras[0].target)
             assert 2.0 - 1e-3 <= np.hypot(eye[0], eye[1]) <= 2.6 + 1e-3
+        boxed = mod.draw_scenario(robot, 0, box=True)  # the strong push with the paper's box
+        path = tmp_path / f"{robot}_box.toml"
+        path.write_text(mod.to_toml(boxed))
+        shapes = [p.shape for p in load_scenario(path).pushers]
+        assert shapes == ["capsule", "box"]
     # one runs (shortened: the light push's approach and touch)
     m = run(tmp_path / "lwr4p_0.toml", tmp_path / "out", duration=4.0, progress=False)
     assert m["detection.true_events"] >= 1 and m["detection.false_alarms"] == 0
