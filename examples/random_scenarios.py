@@ -230,20 +230,26 @@ def main() -> None:
             **{k: m[k] for k in BARS},
             "realtime_factor": m["timing.realtime_factor"],
         }
-        row["meets_bars"] = (
-            row["localization.error_m_median"] <= BARS["localization.error_m_median"]
-            and row["localization.link_accuracy"] >= BARS["localization.link_accuracy"]
-            and row["force.rel_error_median"] <= BARS["force.rel_error_median"]
-            and row["task.error_m_max_relax"] <= BARS["task.error_m_max_relax"]
-            and relax
-            and abort
-            and row["false_alarms"] == 0
+        row["meets_bars"] = all(_meets(row, k) for k in BARS) and (
+            relax and abort and row["false_alarms"] == 0
         )
         rows.append(row)
         print(_line(row), flush=True)
     (args.out / "summary.json").write_text(json.dumps(rows, indent=1))
     ok = sum(r["meets_bars"] for r in rows)
-    print(f"{ok} of {len(rows)} scenarios meet every bar; summary in {args.out / 'summary.json'}")
+    per_bar = ", ".join(f"{k} {sum(_meets(r, k) for r in rows)}" for k in BARS)
+    print(
+        f"{ok} of {len(rows)} scenarios meet every bar ({per_bar}); summary in "
+        f"{args.out / 'summary.json'}"
+    )
+
+
+def _meets(row: dict[str, Any], key: str) -> bool:
+    """Whether ``row`` meets the bar of metric ``key`` (a missing or NaN value does not)."""
+    v = row.get(key)
+    if v is None or not math.isfinite(v):
+        return False
+    return v >= BARS[key] if key == "localization.link_accuracy" else v <= BARS[key]
 
 
 def _eye_dir(sc: dict[str, Any]) -> tuple[float, float]:
@@ -253,14 +259,18 @@ def _eye_dir(sc: dict[str, Any]) -> tuple[float, float]:
 
 
 def _line(r: dict[str, Any]) -> str:
+    def f(key: str, scale: float, fmt: str) -> str:
+        v = r.get(key)
+        return "n/a" if v is None or not math.isfinite(v) else format(v * scale, fmt)
+
     return (
         f"{r['scenario']:18s} cam {r['camera_azimuth_deg']:5.0f} deg  {', '.join(r['pushes']):32s}"
         f" relax {'y' if r['relax_in_light_push'] else 'n'} abort "
         f"{'y' if r['abort_in_strong_push'] else 'n'}  fa {r['false_alarms']} missed "
-        f"{r['missed']}  loc {r['localization.error_m_median'] * 100:5.2f} cm  link "
-        f"{r['localization.link_accuracy'] * 100:5.1f} %  force "
-        f"{r['force.rel_error_median'] * 100:5.1f} %  relax task "
-        f"{r['task.error_m_max_relax'] * 1e3:5.2f} mm  RTF {r['realtime_factor']:.2f}"
+        f"{r['missed']}  loc {f('localization.error_m_median', 100, '5.2f')} cm  link "
+        f"{f('localization.link_accuracy', 100, '5.1f')} %  force "
+        f"{f('force.rel_error_median', 100, '5.1f')} %  relax task "
+        f"{f('task.error_m_max_relax', 1e3, '5.2f')} mm  RTF {r['realtime_factor']:.2f}"
         f"  {'MEETS' if r['meets_bars'] else ''}"
     )
 
