@@ -10,7 +10,10 @@ the system's settings carry to cells nobody looked at. Each scenario's TOML file
 beside its outputs (``coexist run DIR/scenario.toml`` replays it).
 
     python examples/random_scenarios.py --n 12 --out sweep/            # LWR4+
-    python examples/random_scenarios.py --n 8 --robot panda --out sweep_panda/
+    python examples/random_scenarios.py --n 12 --robot panda --out sweep_panda/
+    python examples/random_scenarios.py --n 12 --box --out sweep_box/  # the box pushes hard
+
+The results of seeds 0-11 (and what falls short of the bars) are in ``docs/scenarios.md``.
 """
 
 # ruff: noqa: I001  (coexist is imported before mujoco: it picks the offscreen GL backend)
@@ -64,16 +67,18 @@ def link_axes(robot: str) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
     """Per candidate link with a body at least 8 cm long: its mesh's centre, long axis (unit)
     and half-length along it, in the link frame [m]."""
     desc = load_description(robot)
+    verts: dict[str, list[np.ndarray]] = {}
+    for g in desc.geometry:  # every mesh of a link together
+        if g.link in desc.contact_links:
+            verts.setdefault(g.link, []).append(g.mesh.transformed(g.placement).vertices)
     out = {}
-    for g in desc.geometry:
-        if g.link not in desc.contact_links:
-            continue
-        v = g.mesh.transformed(g.placement).vertices
+    for link, parts in verts.items():
+        v = np.concatenate(parts)
         c = v.mean(axis=0)
         _, _, vt = np.linalg.svd(v - c, full_matrices=False)
         s = (v - c) @ vt[0]
         if s.max() - s.min() >= 0.08:
-            out[g.link] = (c + vt[0] * (s.max() + s.min()) / 2, vt[0], (s.max() - s.min()) / 2)
+            out[link] = (c + vt[0] * (s.max() + s.min()) / 2, vt[0], (s.max() - s.min()) / 2)
     return out
 
 
