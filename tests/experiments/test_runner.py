@@ -501,3 +501,28 @@ def test_the_default_start_guess_fits_a_robot_with_more_joints() -> None:
     assert np.all((q0 >= model.q_min) & (q0 <= model.q_max))
     x0 = make_trajectory(sc).position(0.0)
     np.testing.assert_allclose(model.ee_position(q0), x0, atol=1e-4)
+
+
+def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
+    # a drawn scenario (examples/random_scenarios.py, Panda, seed 13): after the shove the
+    # admittance's clipped motion drove the anchor further away (0.7 -> 1.2 m) and the arm never
+    # left abort. Released and stalled for 1 s, the arm now goes back to q_c,d in joint space
+    # (ContactController, RETURN_*) and the task resumes; measured: idle at 18.6 s
+    from pathlib import Path
+
+    from coexist.experiments.metrics import state_changes
+    from coexist.sim.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).with_name("panda_shoved_into_guards.toml"))
+    log = run_scenario(sc, progress=False).log
+    states = state_changes(log["t"], log["state"])
+    aborts = [s["t"] for s in states if s["state"] == "abort"]
+    assert aborts and aborts[0] < 8.0, states  # the abort that got stuck before
+    assert states[-1]["state"] == "idle" and states[-1]["t"] < 22.0, states
+    t, e = log["t"], np.linalg.norm(log["admittance_error"], axis=1)
+    # the error the shove left (0.7 m and more) is undone
+    assert e[(t > 12.0) & (t < 13.5)].max() > 0.5
+    assert e[t > 20.0].max() < 0.01
+    model = RobotModel(load_description("panda"))
+    q = log["q"]
+    assert np.all(q >= model.q_min - 1e-3) and np.all(q <= model.q_max + 1e-3)

@@ -33,8 +33,13 @@ Transitions:
   ``dq_abort`` the last command; the state is ABORT from the first period in which
   ``||F|| > F_abort``.
 - back to IDLE from ABORT when ``||F|| <= f_release`` (default ``F_relax``) and
-  ``||x_c,d - x_c|| <= admittance_tolerance``; and from SAFE_STOP as described above. The task
-  resumes where it was abandoned: a minimum-jerk re-entry (peak ``resume_speed``) brings
+  ``||x_c,d - x_c|| <= admittance_tolerance``; and from SAFE_STOP as described above. Beyond
+  the paper: with no force left (``RETURN_MAX_FORCE_N``), an admittance error over
+  ``RETURN_MIN_ERROR_M`` that does not shrink for ``RETURN_STALL_S`` (a shove drove joints into
+  their guards, where the clipped motion may not reach ``x_c,d``) hands the return to joint
+  space, ``dq = RETURN_GAIN (q_c,d - q)`` capped at ``RETURN_SPEED``, blended as eq. 14, and
+  the arm is back when every joint is within ``RETURN_TOL_RAD`` of ``q_c,d``. The task resumes
+  where it was abandoned: a minimum-jerk re-entry (peak ``resume_speed``) brings
   ``x_d`` from the current end-effector position back to ``x_d(tau_a)``, then the trajectory clock
   restarts at ``tau_a`` with its rate ramped 0 -> 1 over ``resume_ramp_time`` (continuous
   ``xd_dot``); the command is blended over ``N_s`` periods as in eq. 14 (no jump in ``dq``).
@@ -72,6 +77,22 @@ from coexist.errors import InputError
 from coexist.robot.model import RobotModel
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+# Beyond the paper: the return after an abort whose admittance stalls. Released (force at most
+# f_release), the admittance pulls the contact point back to x_c,d; where a shove drove the
+# arm into joint guards, the clipped motion may never get there (found by
+# examples/random_scenarios.py: a Panda 0.7 m from its anchor with joints 1, 2 and 4 at their
+# guards, the error growing to 1.2 m). Then the arm goes back to q_c,d in joint space.
+RETURN_STALL_S = 1.0  # no progress for this long switches the return to joint space [s]
+RETURN_PROGRESS = 0.1  # progress: the admittance error falls by this fraction of itself [-]
+RETURN_MIN_ERROR_M = 0.05  # only an error this large can stall (not the admittance's tail) [m]
+# only with no force left: while a light touch (up to f_release) holds the arm, the admittance
+# is yielding to it, not stalled [N]
+RETURN_MAX_FORCE_N = 1.0
+RETURN_GAIN = 1.0  # joint-space return, dq = gain (q_c,d - q) [1/s] ...
+RETURN_SPEED = 0.25  # ... its fastest joint at most this fast [rad/s] (the residual thresholds
+# were calibrated on the task's motion: a faster return gave a false alarm on the Panda)
+RETURN_TOL_RAD = 0.01  # back at q_c,d: every joint within this [rad]
 
 
 class ControlState(StrEnum):
@@ -225,6 +246,12 @@ class ContactController:
         self._need_since: float | None = None
         self._over_since: float | None = None
         self._recovered_since: float | None = None
+        # abort after the release: since when the admittance error has not shrunk [s], the
+        # squared error it must get under to count as progress [m^2], and whether the arm
+        # goes back to q_c,d in joint space instead (see _check_return)
+        self._stall_since: float | None = None
+        self._stall_e2 = math.inf
+        self._joint_return = False
         self._relax_low_since: float | None = None
         self.q_cd: np.ndarray | None = None
         self._onset_fk = False
@@ -333,10 +360,32 @@ class ContactController:
         self._anchor_fid = self._pt_fid
         self._anchor_local[:] = self._pt_local
         self._recovered_since = None
+        self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
         self._point_world(self._anchor_fid, self._anchor_local, self._data_cd, self.x_cd)
         self._freeze()
         self._start_blend()  # eq. 14
         self.state = ControlState.ABORT
+
+    def _check_return(self, t: float, f_norm: float, e2: float) -> None:
+        """In ABORT: switch the return to joint space when, with no force left
+        (``RETURN_MAX_FORCE_N``), the squared admittance error ``e2`` [m^2] (over
+        ``RETURN_MIN_ERROR_M^2``) has not shrunk by ``RETURN_PROGRESS`` of the error in
+        ``RETURN_STALL_S``; back to the admittance when a force over ``f_release`` returns."""
+        if f_norm > self._f_release:
+            self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
+            return
+        if self._joint_return:
+            return
+        if f_norm > RETURN_MAX_FORCE_N or e2 <= RETURN_MIN_ERROR_M**2:
+            self._stall_since, self._stall_e2 = None, math.inf  # yielding, or its tail
+            return
+        if self._stall_since is None or e2 < self._stall_e2:
+            # progress: the error fell under (1 - RETURN_PROGRESS) of where it stood
+            self._stall_since = t
+            self._stall_e2 = e2 * (1.0 - RETURN_PROGRESS) ** 2
+        elif t - self._stall_since >= RETURN_STALL_S - 1e-9:
+            self._joint_return = True
+            self._start_blend()  # from the admittance's last command (eq. 14)
 
     def _enter_safe_stop(self) -> None:
         self._freeze()
@@ -468,7 +517,12 @@ class ContactController:
                 self._point_world(self._anchor_fid, self._anchor_local, data, self._xc)
                 np.subtract(self.x_cd, self._xc, out=self._e_adm)
                 e2 = float(self._e_adm @ self._e_adm)
-                if f_norm <= self._f_release and e2 <= cfg.admittance_tolerance**2:
+                self._check_return(t, f_norm, e2)
+                back = e2 <= cfg.admittance_tolerance**2
+                if self._joint_return:  # x_c,d is x_c at q_c,d: back when q is
+                    assert self.q_cd is not None
+                    back = back or float(np.max(np.abs(q - self.q_cd))) <= RETURN_TOL_RAD
+                if f_norm <= self._f_release and back:
                     if self._recovered_since is None:
                         self._recovered_since = t
                     if t - self._recovered_since >= cfg.release_dwell - 1e-9:
@@ -516,6 +570,17 @@ class ContactController:
                 self._e_adm[:] = 0.0
             wn += lam * self._dq_prev
             np.matmul(P, wn, out=b)
+        elif st is ControlState.ABORT and self._joint_return:
+            # released, but the admittance stalled (joints at their guards, x_c,d out of
+            # reach along the clipped motion): straight back to q_c,d in joint space, which
+            # lies within the limits
+            assert self.q_cd is not None
+            np.subtract(self.q_cd, q, out=a)
+            a *= RETURN_GAIN
+            top = float(np.max(np.abs(a)))
+            if top > RETURN_SPEED:
+                a *= RETURN_SPEED / top
+            b[:] = 0.0
         elif st is ControlState.ABORT:
             xc = self._xc
             self._point_world(self._anchor_fid, self._anchor_local, data, xc)
@@ -553,7 +618,9 @@ class ContactController:
             b *= alpha
 
         # the primary task's Jacobian, for the limiter's redistribution at a joint's guard
-        if not cfg.limit_redistribution or st is ControlState.SAFE_STOP:
+        # (none in a joint-space return: no task then)
+        joint_return = st is ControlState.ABORT and self._joint_return
+        if not cfg.limit_redistribution or st is ControlState.SAFE_STOP or joint_return:
             J_task = None
         elif st is ControlState.ABORT:
             J_task = Jc
