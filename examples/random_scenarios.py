@@ -224,7 +224,7 @@ def main() -> None:
         relax, abort = expected_states(m)
         row = {
             "scenario": sc["name"],
-            "camera_azimuth_deg": round(math.degrees(math.atan2(*reversed(_eye_dir(sc)))), 0),
+            "camera_azimuth_deg": round(_camera_azimuth_deg(sc), 0),
             "pushes": [
                 f"{p['pushes'][0]['link']} {p['pushes'][0]['max_force']} N" for p in sc["pushers"]
             ],
@@ -257,10 +257,10 @@ def _meets(row: dict[str, Any], key: str) -> bool:
     return v >= BARS[key] if key == "localization.link_accuracy" else v <= BARS[key]
 
 
-def _eye_dir(sc: dict[str, Any]) -> tuple[float, float]:
-    eye = sc["cameras"][0]["eye"]
-    target = sc["cameras"][0]["target"]
-    return eye[0] - target[0], eye[1] - target[1]
+def _camera_azimuth_deg(sc: dict[str, Any]) -> float:
+    """The camera's azimuth round its target [deg] (0: along +x)."""
+    eye, target = sc["cameras"][0]["eye"], sc["cameras"][0]["target"]
+    return math.degrees(math.atan2(eye[1] - target[1], eye[0] - target[0]))
 
 
 def _line(r: dict[str, Any]) -> str:

@@ -360,11 +360,15 @@ class ContactController:
         self._anchor_fid = self._pt_fid
         self._anchor_local[:] = self._pt_local
         self._recovered_since = None
-        self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
+        self._reset_return()
         self._point_world(self._anchor_fid, self._anchor_local, self._data_cd, self.x_cd)
         self._freeze()
         self._start_blend()  # eq. 14
         self.state = ControlState.ABORT
+
+    def _reset_return(self) -> None:
+        """No stall counted, and the return by the admittance."""
+        self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
 
     def _check_return(self, t: float, f_norm: float, e2: float) -> None:
         """In ABORT: switch the return to joint space when, with no force left
@@ -372,7 +376,7 @@ class ContactController:
         ``RETURN_MIN_ERROR_M^2``) has not shrunk by ``RETURN_PROGRESS`` of the error in
         ``RETURN_STALL_S``; back to the admittance when a force over ``f_release`` returns."""
         if f_norm > self._f_release:
-            self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
+            self._reset_return()
             return
         if self._joint_return:
             return
@@ -542,6 +546,7 @@ class ContactController:
         st = self.state
         a, b, wn = self._a, self._b, self._wn
         lam = cfg.forgetting
+        joint_return = st is ControlState.ABORT and self._joint_return
 
         if st is ControlState.IDLE or st is ControlState.RELAX:
             Jp = self.task_pinv.compute(J, out=self._Jp)
@@ -570,7 +575,7 @@ class ContactController:
                 self._e_adm[:] = 0.0
             wn += lam * self._dq_prev
             np.matmul(P, wn, out=b)
-        elif st is ControlState.ABORT and self._joint_return:
+        elif joint_return:
             # released, but the admittance stalled (joints at their guards, x_c,d out of
             # reach along the clipped motion): straight back to q_c,d in joint space, which
             # lies within the limits
@@ -619,7 +624,6 @@ class ContactController:
 
         # the primary task's Jacobian, for the limiter's redistribution at a joint's guard
         # (none in a joint-space return: no task then)
-        joint_return = st is ControlState.ABORT and self._joint_return
         if not cfg.limit_redistribution or st is ControlState.SAFE_STOP or joint_return:
             J_task = None
         elif st is ControlState.ABORT:

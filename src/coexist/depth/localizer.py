@@ -37,6 +37,7 @@ import numpy as np
 
 from coexist._optional import optional_module
 from coexist._vec import norm
+from coexist.depth._numpy_kernels import window_half_size
 from coexist.depth.backends import Backend, get_backend
 from coexist.depth.camera import Camera
 from coexist.depth.distances import DEFAULT_RHO, DistanceImage, depth_distances
@@ -594,8 +595,8 @@ class ContactLocalizer:
         # two surveillance windows round the seeds (at their depth, the padding's 2-3 cm
         # nearer: a few pixels of margin): their pixels' windows, and the robot pixels whose
         # removal decides what in those windows is obstacle
-        win = self.rho * max(k.fx, k.fy) / max(z - self.rho, 0.05)
-        reach = 2 * int(np.ceil(win)) + 4
+        win = window_half_size(z, max(k.fx, k.fy), self.rho, max(k.width, k.height))
+        reach = 2 * win + 4
         window = (
             max(min(vs) - reach, 0),
             min(max(vs) + reach, k.height - 1),
