@@ -246,6 +246,47 @@ def test_joint_limiter_bounds_the_change_of_the_command(lwr):
         ControllerConfig(max_acceleration=0.0)
 
 
+def test_joint_limiter_brakes_a_self_motion_without_leaving_the_task(lwr):
+    # the previous command turned joints 1 and 3 fast against each other in the task's null
+    # space (a relax push near the shoulder); the new one asks that self-motion to stop at
+    # once. Scaling the secondary part cannot bound that change; scaling the whole change (the
+    # limiter without the task's projector) slows the end effector too; with the projector
+    # the self-motion brakes at a_max and the task keeps its velocity
+    a_max = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])  # rad/s^2
+    lim = JointLimiter(lwr, 0.005, max_acceleration=a_max)
+    q = np.array([0.0, -0.1, 0.2, -1.5, 0.0, 1.0, 0.0])
+    J = lwr.ee_jacobian(q)[:3]
+    pinv = DampedPseudoinverse(3, 7, 0.04, 0.04)
+    Jp = pinv.compute(J, out=np.empty((7, 3)))
+    P = np.eye(7) - Jp @ J
+    # the task's velocity turns by 3 degrees in one period (a path's bend): 0.15 m/s
+    a_prev = Jp @ np.array([0.15, 0.0, 0.0])
+    a = Jp @ (0.15 * np.array([math.cos(0.05), math.sin(0.05), 0.0]))
+    self_motion = P @ np.array([-1.5, 0.0, 1.5, 0.0, 0.0, 0.0, 0.0])  # [rad/s]
+    prev = a_prev + self_motion
+    out = np.empty(7)
+    scaled = lim.apply(q, a, np.zeros(7), out, prev).copy()
+    assert math.isnan(lim.carried)
+    braked = lim.apply(q, a, np.zeros(7), out, prev, projector=P).copy()
+    assert 0.0 < lim.carried < 1.0
+    dv = a_max * 0.005
+    for dq in (scaled, braked):
+        assert np.max(np.abs(dq - prev) / dv) == pytest.approx(1.0)  # at the bound
+    # the whole change scaled: the end effector keeps most of its old velocity
+    assert np.linalg.norm(J @ scaled - J @ a) > 0.5 * np.linalg.norm(J @ (a - a_prev))
+    np.testing.assert_allclose(J @ braked, J @ a, atol=1e-9)  # the new one, exactly
+    # what is kept of the self-motion keeps its direction
+    kept = braked - a
+    np.testing.assert_allclose(
+        kept / np.linalg.norm(kept), self_motion / np.linalg.norm(self_motion), atol=1e-9
+    )
+    # a change the secondary scaling can bound carries nothing
+    lim.apply(q, a, self_motion * 0.99, out, prev, projector=P)
+    assert lim.carried == 0.0
+    with pytest.raises(InputError, match="projector"):
+        lim.apply(q, a, np.zeros(7), out, prev, projector=np.eye(3))
+
+
 def test_config_defaults_are_the_papers_and_bad_values_raise():
     c = ControllerConfig()
     assert (c.f_relax, c.f_abort, c.k_0, c.k_f, c.k_a, c.k_e, c.k_n, c.n_s, c.forgetting) == (

@@ -507,7 +507,10 @@ def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
     # a drawn scenario (examples/random_scenarios.py, Panda, seed 13): after the shove the
     # admittance's clipped motion drove the anchor further away (0.7 -> 1.2 m) and the arm never
     # left abort. Released and stalled for 1 s, the arm now goes back to q_c,d in joint space
-    # (ContactController, RETURN_*) and the task resumes; measured: idle at 18.6 s
+    # (ContactController, RETURN_*) and the task resumes; measured: idle at 18.6 s, and since
+    # the limiter brakes self-motions in the null space (JointLimiter, projector) at 21.6 s: the
+    # run diverged from 3.2 s on and the straight return met the withdrawing hand at 17.6 s
+    # (5 N on link 6: detected, safe stop, abort again, yielded, back)
     from pathlib import Path
 
     from coexist.experiments.metrics import state_changes
@@ -518,11 +521,11 @@ def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
     states = state_changes(log["t"], log["state"])
     aborts = [s["t"] for s in states if s["state"] == "abort"]
     assert aborts and aborts[0] < 8.0, states  # the abort that got stuck before
-    assert states[-1]["state"] == "idle" and states[-1]["t"] < 22.0, states
+    assert states[-1]["state"] == "idle" and states[-1]["t"] < sc.duration - 1.5, states
     t, e = log["t"], np.linalg.norm(log["admittance_error"], axis=1)
-    # the error the shove left (0.7 m and more) is undone
+    # the error the shove left (0.7 m and more) is undone, and the task tracked again
     assert e[(t > 12.0) & (t < 13.5)].max() > 0.5
-    assert e[t > 20.0].max() < 0.01
+    assert log["task_error"][t > states[-1]["t"] + 0.5].max() < 1e-3
     model = RobotModel(load_description("panda"))
     q = log["q"]
     assert np.all(q >= model.q_min - 1e-3) and np.all(q <= model.q_max + 1e-3)

@@ -624,13 +624,21 @@ class ContactController:
 
         # the primary task's Jacobian, for the limiter's redistribution at a joint's guard
         # (none in a joint-space return: no task then)
-        if not cfg.limit_redistribution or st is ControlState.SAFE_STOP or joint_return:
+        # and its null-space projector, for braking a self-motion within max_acceleration
+        P_task: np.ndarray | None
+        if st is ControlState.SAFE_STOP or joint_return:
+            P_task = None
+        elif st is ControlState.ABORT:
+            P_task = Pc
+        else:
+            P_task = P
+        if not cfg.limit_redistribution or P_task is None:
             J_task = None
         elif st is ControlState.ABORT:
             J_task = Jc
         else:
             J_task = J
-        dq = self.limiter.apply(q, a, b, self._dq, self._dq_prev, J_task)
+        dq = self.limiter.apply(q, a, b, self._dq, self._dq_prev, J_task, P_task)
         self._dq_prev[:] = dq
         diff = self._u
         np.subtract(xd, x, out=diff)

@@ -36,10 +36,18 @@ dq"):
 
 With ``max_acceleration`` (optional, not in the paper), no joint's command may change by more
 than ``a_max T_c`` from the previous command ``dq_prev`` in one period, with the same priority:
-the secondary part is scaled (towards 0) first; if the primary part alone changes too fast, its
-whole change from ``dq_prev`` is scaled (direction kept). Both stay within the velocity limits
-(convex combinations of admissible commands); the position guard's clip is applied again after
-it and takes precedence.
+the secondary part is scaled (towards 0) first. Where that cannot do it, because the previous
+command moved fast in the null space and the new one asks that self-motion to stop (a relax
+push on a link near the base asks for fast opposite turns of joints 1 and 3 and then lets go),
+and the primary task's null-space projector ``P`` is given, some of the previous command's
+self-motion is kept: ``dq = dq_t + c P (dq_prev - dq_t)`` with the smallest ``c`` in [0, 1]
+that bounds the change (``dq_t`` the command before the bound; ``c = 1`` leaves only the task
+part of the change, ``(I - P) (dq_t - dq_prev)``), so the self-motion brakes at ``a_max`` while
+the task keeps its velocity (``J P = 0``). Only if that does not suffice either (or without
+``P``), the whole change from ``dq_prev`` is scaled (direction kept), and the task velocity with
+it. The results stay within the velocity limits where ``dq_prev`` and ``dq_t`` do (convex
+combinations; the carried self-motion is clipped to them); the position guard's clip is applied
+again after it and takes precedence.
 """
 
 from __future__ import annotations
@@ -124,6 +132,7 @@ class JointLimiter:
         self._JFp = np.empty((n, 3))
         self._e = np.empty(3)
         self._step = np.empty(n)
+        self._carry = np.empty(n)
         self._pinv = DampedPseudoinverse(
             3, n, redistribution_sigma_threshold, redistribution_damping_max
         )
@@ -131,8 +140,11 @@ class JointLimiter:
         self.scale_secondary = 1.0
         self.scale_primary = 1.0
         #: ``max_acceleration``: scale of the secondary part (1.0 = untouched, 0.0: the primary
-        #: part's change scaled too)
+        #: part's change scaled too, or the previous self-motion carried)
         self.scale_change = 1.0
+        #: ``max_acceleration``: share ``c`` of the previous command's self-motion kept (0.0:
+        #: none; nan: it did not suffice and the whole change was scaled)
+        self.carried = 0.0
         #: step 5: joints held at a bound, and the task velocity still lost after it [m/s]
         self.redistributed = False
         self.task_velocity_lost = 0.0
@@ -167,29 +179,44 @@ class JointLimiter:
         out: np.ndarray,
         dq_prev: np.ndarray | None = None,
         jacobian: np.ndarray | None = None,
+        projector: np.ndarray | None = None,
     ) -> np.ndarray:
         """The admissible command from primary ``a``, secondary ``b`` [rad/s], into ``out``
         (``dq_prev``: the previous command [rad/s], for ``max_acceleration``; ``jacobian``:
-        the (3, n) Jacobian of the primary task [m/rad], for the redistribution of step 5)."""
+        the (3, n) Jacobian of the primary task [m/rad], for the redistribution of step 5;
+        ``projector``: the (n, n) null-space projector of that task, for braking a
+        self-motion within ``max_acceleration`` without touching the task)."""
         if jacobian is not None and jacobian.shape != (3, self.n):
             raise InputError(f"jacobian must have shape (3, {self.n}), got {jacobian.shape}")
+        if projector is not None and projector.shape != (self.n, self.n):
+            raise InputError(
+                f"projector must have shape ({self.n}, {self.n}), got {projector.shape}"
+            )
         lo, hi = self.bounds(q)
         np.add(a, b, out=out)
         self.scale_primary = self.scale_secondary = self.scale_change = 1.0
+        self.carried = 0.0
         self.redistributed = False
         self.task_velocity_lost = 0.0
         if not ((out >= lo).all() and (out <= hi).all()):
             self._saturate(a, b, lo, hi, out, jacobian)
         if self.dv_max is not None and dq_prev is not None:
-            self._bound_change(a, dq_prev, lo, hi, out)
+            self._bound_change(a, dq_prev, lo, hi, out, projector)
         return out
 
     def _bound_change(
-        self, a: np.ndarray, prev: np.ndarray, lo: np.ndarray, hi: np.ndarray, out: np.ndarray
+        self,
+        a: np.ndarray,
+        prev: np.ndarray,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        out: np.ndarray,
+        P: np.ndarray | None = None,
     ) -> None:
         """Bound ``out - prev`` by ``dv_max``: the secondary part's share of the command is
-        scaled first (the task keeps its speed), then, if the primary part alone changes too
-        fast, the whole change (its direction kept)."""
+        scaled first (the task keeps its speed), then some of the previous self-motion is
+        carried (with ``P``; the task keeps its speed), then, if neither suffices, the whole
+        change is scaled (its direction kept)."""
         dv, ratio, dv_max = self._dv, self._ratio, self.dv_max
         assert dv_max is not None
         np.subtract(out, prev, out=dv)
@@ -210,7 +237,11 @@ class JointLimiter:
             self.scale_change = s_hi
             np.multiply(rest, s_hi, out=out)
             out += pa
+        elif P is not None and self._carry_self_motion(prev, out, P):
+            self.scale_change = 0.0
         else:  # the primary part alone changes too fast: scale its whole change
+            self.carried = math.nan
+            np.subtract(pa, prev, out=dv)
             np.abs(dv, out=ratio)
             ratio /= dv_max
             self.scale_change = 0.0
@@ -218,6 +249,26 @@ class JointLimiter:
             np.add(prev, dv, out=out)
         np.minimum(out, hi, out=out)
         np.maximum(out, lo, out=out)
+
+    def _carry_self_motion(self, prev: np.ndarray, out: np.ndarray, P: np.ndarray) -> bool:
+        """``out += c P (prev - out)`` with the smallest ``c`` in [0, 1] that keeps
+        ``|out - prev| <= dv_max`` (within the velocity limits); False, ``out`` untouched,
+        where none does."""
+        carry, dv, dv_max = self._carry, self._dv, self.dv_max
+        assert dv_max is not None
+        np.subtract(prev, out, out=dv)
+        np.matmul(P, dv, out=carry)
+        dv *= -1.0  # out - prev, the change with c = 0
+        c_lo, c_hi = _scale_interval(dv, carry, dv_max)
+        c_lo, c_hi = max(c_lo, 0.0), min(c_hi, 1.0)
+        v_lo, v_hi = _scale_interval(out, carry, self.v_max)
+        c_lo, c_hi = max(c_lo, v_lo), min(c_hi, v_hi)
+        if c_lo > c_hi:
+            return False
+        self.carried = c_lo
+        carry *= c_lo
+        out += carry
+        return True
 
     def _saturate(
         self,
