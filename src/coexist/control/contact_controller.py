@@ -17,7 +17,13 @@ States (eq. 13), with ``u = xd_dot + K_p (x_d - x)`` and ``P = I - J# J``:
   neither moves along a stale ``J_c`` nor keeps a task that may be pushing into the obstacle: it
   brings the last command linearly to zero in ``N_s`` periods and holds still. It leaves to ABORT
   as soon as a fresh point arrives while the contact persists (the task is already abandoned), or
-  resumes the task once the contact has been over for ``release_dwell``.
+  resumes the task once the contact has been over for ``release_dwell``. (Measured and not kept:
+  leaving a stop that began in IDLE or RELAX to RELAX when the force is at most ``F_abort``, as
+  the paper keeps its task under a light push. Over 13 drawn scenarios with such a stop the two
+  light pushes seen late then relaxed, but four strong pushes, first seen under 25 N, stayed in
+  relax while their true force reached 27-40 N for 0.1-0.18 s, estimated at 11-22 N at most (on
+  link 3 the force along the line through the shoulder is unobservable): the abort after a stop
+  is the safer exit.)
 
 Contact point. A point given in ``ContactInput`` is stored as a *material point* of its link
 (link-frame coordinates); ``x_c`` and ``J_c = [I  -S(x_c - x_i)] J_i`` (eq. 10) are re-evaluated at
