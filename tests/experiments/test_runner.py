@@ -529,3 +529,23 @@ def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
     model = RobotModel(load_description("panda"))
     q = log["q"]
     assert np.all(q >= model.q_min - 1e-3) and np.all(q <= model.q_max + 1e-3)
+
+
+def test_a_relax_push_near_the_shoulder_keeps_the_panda_on_its_task():
+    # a drawn scenario (examples/random_scenarios.py, Panda, seed 26): the light push on link
+    # 4 near the elbow turns joints 1 and 3 against each other at up to 1.8 rad/s (the relax
+    # term through a nearly singular J_c), and Franka's max_acceleration would not let that
+    # self-motion stop in one period; scaling the whole change of the command put the task
+    # 6.2 mm off. The limiter now brakes the self-motion in the null space: 0.14 mm measured
+    from pathlib import Path
+
+    from coexist.experiments.metrics import compute_metrics
+    from coexist.sim.scenario import load_scenario
+
+    sc = load_scenario(Path(__file__).with_name("panda_relax_near_the_shoulder.toml"))
+    assert sc.controller.get("max_acceleration") is not None  # Franka's limits
+    res = run_scenario(sc, progress=False)
+    m = compute_metrics(res.log, res.wall_s, res.contact_ms, res.control_ms)
+    assert [s["state"] for s in m["states"]][:3] == ["idle", "relax", "idle"]
+    assert m["task.error_m_max_relax"] <= 1e-3  # the bar: 5 mm
+    assert m["detection.false_alarms"] == 0
