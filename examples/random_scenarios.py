@@ -28,6 +28,7 @@ from typing import Any
 import coexist  # noqa: F401
 import numpy as np
 
+from coexist.control import ControllerConfig
 from coexist.experiments.run import run
 from coexist.robot import load_description
 from coexist.robot.model import RobotModel
@@ -202,6 +203,16 @@ def expected_states(metrics: dict[str, Any]) -> tuple[bool, bool]:
     return "relax" in during(s1, r1 + 0.5), "abort" in during(s2, r2 + 0.5)
 
 
+def strong_push_over_f_abort_s(log: dict[str, np.ndarray], f_abort: float) -> float:
+    """How long the true contact force exceeded ``f_abort`` [N] while the strong push pressed
+    (from its start until half a second after it lets go) [s]: a yielding arm can keep a push
+    capped at 30-40 N under ``f_abort`` all along, and the abort is then not expected."""
+    _, (s2, _, r2, _) = PUSH_TIMES
+    t = log["t"]
+    over = (np.linalg.norm(log["force_true"], axis=1) > f_abort) & (t >= s2) & (t <= r2 + 0.5)
+    return float(np.sum(over)) * (float(t[1] - t[0]) if len(t) > 1 else 0.0)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--n", type=int, default=12, help="number of scenarios")
@@ -222,6 +233,9 @@ def main() -> None:
         (folder / "scenario.toml").write_text(text)
         m = run(folder / "scenario.toml", folder, progress=False)
         relax, abort = expected_states(m)
+        with np.load(folder / "log.npz") as log:
+            f_abort = sc.get("controller", {}).get("f_abort", ControllerConfig().f_abort)
+            over_s = strong_push_over_f_abort_s(dict(log), f_abort)
         row = {
             "scenario": sc["name"],
             "camera_azimuth_deg": round(_camera_azimuth_deg(sc), 0),
@@ -230,6 +244,7 @@ def main() -> None:
             ],
             "relax_in_light_push": relax,
             "abort_in_strong_push": abort,
+            "strong_push_over_f_abort_s": over_s,
             "false_alarms": m["detection.false_alarms"],
             "missed": m["detection.missed"],
             **{k: m[k] for k in BARS},
@@ -271,7 +286,8 @@ def _line(r: dict[str, Any]) -> str:
     return (
         f"{r['scenario']:18s} cam {r['camera_azimuth_deg']:5.0f} deg  {', '.join(r['pushes']):32s}"
         f" relax {'y' if r['relax_in_light_push'] else 'n'} abort "
-        f"{'y' if r['abort_in_strong_push'] else 'n'}  fa {r['false_alarms']} missed "
+        f"{'y' if r['abort_in_strong_push'] else 'n'} (true force over f_abort "
+        f"{r['strong_push_over_f_abort_s']:.2f} s)  fa {r['false_alarms']} missed "
         f"{r['missed']}  loc {f('localization.error_m_median', 100, '5.2f')} cm  link "
         f"{f('localization.link_accuracy', 100, '5.1f')} %  force "
         f"{f('force.rel_error_median', 100, '5.1f')} %  relax task "

@@ -91,6 +91,14 @@ def test_random_scenarios_are_valid_scenario_files(tmp_path: Path) -> None:
         path.write_text(mod.to_toml(boxed))
         shapes = [p.shape for p in load_scenario(path).pushers]
         assert shapes == ["capsule", "box"]
+    # the strong push's time over f_abort counts its window only (from its start until half
+    # a second after it lets go), and 25 N exactly is not over
+    t = np.arange(0.0, 16.0, 0.005)
+    f = np.zeros((t.size, 3))
+    for a, b, x in ((3.0, 3.5, 40.0), (11.0, 11.2, 30.0), (12.0, 12.5, 25.0), (14.0, 14.3, 40.0)):
+        f[(t >= a - 1e-9) & (t < b - 1e-9), 0] = x
+    over = mod.strong_push_over_f_abort_s({"t": t, "force_true": f}, 25.0)
+    assert abs(over - 0.2) < 1e-9
     # one runs (shortened: the light push's approach and touch)
     m = run(tmp_path / "lwr4p_0.toml", tmp_path / "out", duration=4.0, progress=False)
     assert m["detection.true_events"] >= 1 and m["detection.false_alarms"] == 0
