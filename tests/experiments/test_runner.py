@@ -306,6 +306,13 @@ def test_per_joint_residual_noise_of_the_wrong_length_names_the_key():
     }
     with pytest.raises(ConfigError, match=r"localization.refine_residual_std: one value or 7"):
         run_scenario(parse_scenario(data), progress=False)
+    # a per-joint controller gain: its length is known once the robot is loaded
+    data = {**BASE, "observer": {"thresholds": [0.5] * 7}, "duration": 0.5}
+    data["controller"] = {"max_acceleration": [1.0, 2.0]}
+    with pytest.raises(
+        ConfigError, match=r"^controller: ControllerConfig.max_acceleration must be a float or 7"
+    ):
+        run_scenario(parse_scenario(data), progress=False)
 
 
 def test_replaying_the_refinement_on_the_log(relax_run):

@@ -417,7 +417,7 @@ def calibrate_thresholds(
         return np.array(oc.thresholds, dtype=float), None
     with World(world_desc, WorldConfig(), cameras=[], q0=q0) as world:
         model = RobotModel(desc, base_pose=world.robot.base_pose)
-        ctrl = ContactController(model, make_trajectory(sc), _controller_config(sc))
+        ctrl = _controller(sc, model, make_trajectory(sc))
         obs = MomentumObserver(model, oc.gain, torque_sampling="mean")
         nz = _joint_noise(sc).sampler(model.n, sc.seed + 1000)
         dt = world.config.fri.control_period_s
@@ -507,6 +507,16 @@ def _controller_config(sc: Scenario) -> ControllerConfig:
     try:
         return ControllerConfig(**sc.controller)
     except CoexistError as exc:
+        raise ConfigError(f"controller: {exc}") from exc
+
+
+def _controller(sc: Scenario, model: RobotModel, traj: Trajectory) -> ContactController:
+    """The scenario's controller; a gain with the wrong number of values for this robot (known
+    only now) is named as a ``[controller]`` key, as the other bad values are."""
+    cfg = _controller_config(sc)
+    try:
+        return ContactController(model, traj, cfg)
+    except ConfigError as exc:
         raise ConfigError(f"controller: {exc}") from exc
 
 
@@ -663,7 +673,7 @@ def _run_scenario(
         obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
         obs_force = _force_observer(sc, model)
         det = CollisionDetector(thresholds)
-        ctrl = ContactController(model, traj, _controller_config(sc))
+        ctrl = _controller(sc, model, traj)
         nz = _joint_noise(sc).sampler(model.n, sc.seed)
         loc_period = 1.0 / lc.rate_hz
         next_loc = 0.0
