@@ -163,6 +163,10 @@ def test_bench_writes_figures_with_machine(tmp_path, capsys):
     assert fig["machine"] == res["machine"]["cpu"] and res["machine"]["cores"] >= 1
     assert "speedup_vs_reference" in fig
     assert "model.dynamics_us" in capsys.readouterr().out
+    # a prefix that names nothing: exit code 2 and the groups there are
+    assert main(["bench", "nosuch"]) == 2
+    err = capsys.readouterr().err
+    assert "no benchmark matches ['nosuch']" in err and "contact, control, model" in err
 
 
 def test_a_log_of_another_robot_or_in_degrees_and_bad_sample_ranges_are_refused(tmp_path, capsys):

@@ -113,6 +113,12 @@ def _load_all() -> None:
     import coexist.sim.bench  # noqa: F401
 
 
+def groups() -> tuple[str, ...]:
+    """The registered benchmark groups (``contact``, ``control``, ...): the prefixes to name."""
+    _load_all()
+    return tuple(sorted(_REGISTRY))
+
+
 def run(prefixes: Sequence[str] = ()) -> tuple[list[Figure], dict[str, object]]:
     """Run the registered benchmarks whose group or figure names start with a prefix."""
     _load_all()

@@ -121,7 +121,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     figures, machine = bench.run(args.names)
     if not figures:
-        print(f"no benchmark matches {args.names}", file=sys.stderr)
+        print(
+            f"no benchmark matches {args.names}; groups: {', '.join(bench.groups())} (a "
+            "group or the start of a figure's name, e.g. contact.frame_ms)",
+            file=sys.stderr,
+        )
         return 2
     print(bench.format_table(figures, machine))
     if args.json:
