@@ -166,7 +166,7 @@ def test_joint_limiter_gives_the_task_velocity_back_through_the_free_joints(lwr)
     assert 0.0 < lost < np.linalg.norm(J @ (tight.scale_primary * a * 0.05 - ref_t))
     # no clip, nothing to give back; a wrong Jacobian shape is a clear error
     small = np.full(7, 0.01)
-    np.testing.assert_array_equal(lim.apply(np.zeros(7), small, b, np.empty(7), J), small)
+    np.testing.assert_array_equal(lim.apply(np.zeros(7), small, b, np.empty(7), jacobian=J), small)
     assert not lim.redistributed
     for where in (q, np.zeros(7)):  # at a guard or not
         with pytest.raises(InputError, match="jacobian must have shape"):
@@ -285,6 +285,17 @@ def test_joint_limiter_brakes_a_self_motion_without_leaving_the_task(lwr):
     assert lim.carried == 0.0
     with pytest.raises(InputError, match="projector"):
         lim.apply(q, a, np.zeros(7), out, prev, projector=np.eye(3))
+    # bad input names the argument, never a broadcasting error or a NaN command
+    for args, msg in (
+        ((q[:6], a, a, out), r"q must be a numpy array of shape \(7,\), got ndarray of shape"),
+        ((q, list(a), a, out), r"a must be a numpy array of shape \(7,\), got list"),
+        ((q, a, np.full(7, np.nan), out), "b must be finite"),
+        ((q, a, a, np.empty(3)), r"out must be a numpy array of shape \(7,\)"),
+    ):
+        with pytest.raises(InputError, match=msg):
+            lim.apply(*args)
+    with pytest.raises(InputError, match="dq_prev must be finite"):
+        lim.apply(q, a, a, out, np.full(7, np.inf))
 
 
 def test_config_defaults_are_the_papers_and_bad_values_raise():

@@ -185,7 +185,23 @@ class JointLimiter:
         (``dq_prev``: the previous command [rad/s], for ``max_acceleration``; ``jacobian``:
         the (3, n) Jacobian of the primary task [m/rad], for the redistribution of step 5;
         ``projector``: the (n, n) null-space projector of that task, for braking a
-        self-motion within ``max_acceleration`` without touching the task)."""
+        self-motion within ``max_acceleration`` without touching the task).
+
+        Raises:
+            InputError: ``q``, ``a``, ``b``, ``dq_prev`` or ``out`` not a numpy array of shape
+                (n,), a non-finite value in one of the first four, or a ``jacobian`` or
+                ``projector`` of the wrong shape.
+        """
+        for name, v in (("q", q), ("a", a), ("b", b), ("dq_prev", dq_prev), ("out", out)):
+            if v is None:
+                continue
+            if not isinstance(v, np.ndarray) or v.shape != (self.n,):
+                raise InputError(
+                    f"{name} must be a numpy array of shape ({self.n},), got "
+                    f"{type(v).__name__} of shape {np.shape(v)}"
+                )
+            if name != "out" and not math.isfinite(float(v @ v)):  # one dot: cheap at 200 Hz
+                raise InputError(f"{name} must be finite, got {v}")
         if jacobian is not None and jacobian.shape != (3, self.n):
             raise InputError(f"jacobian must have shape (3, {self.n}), got {jacobian.shape}")
         if projector is not None and projector.shape != (self.n, self.n):
