@@ -84,6 +84,11 @@ def test_closed_form_eigenvalue_and_damped_pseudoinverse():
     assert pinv.damping == pytest.approx(0.04)
     assert np.isfinite(Jp).all() and np.abs(Jp[:, 2]).max() == 0.0
     assert np.abs(pinv.compute(np.zeros((3, 7)))).max() == 0.0
+    # a non-finite Jacobian is refused, not turned into a NaN command
+    Jn = J.copy()
+    Jn[1, 4] = np.nan
+    with pytest.raises(InputError, match="Jacobian must be finite"):
+        pinv.compute(Jn)
 
 
 def test_joint_limiter_keeps_velocity_and_position_limits(lwr):

@@ -201,6 +201,10 @@ def test_bad_input(lwr):
         CollisionDetector(np.array([1.0, -1.0]))
     with pytest.raises(InputError, match="shape"):
         CollisionDetector(np.ones(7)).step(np.ones(6), 0.005)
+    with pytest.raises(InputError, match="non-finite"):
+        CollisionDetector(np.ones(7)).step(np.full(7, np.nan), 0.005)
+    with pytest.raises(InputError, match=r"dt must be a finite time step >= 0"):
+        CollisionDetector(np.ones(7)).step(np.zeros(7), -0.005)
     with pytest.raises(InputError, match="contact Jacobian must be"):
         estimate_force(np.ones((3, 6)), np.ones(7))
     with pytest.raises(InputError, match="finite"):

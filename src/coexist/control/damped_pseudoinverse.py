@@ -86,6 +86,8 @@ class DampedPseudoinverse:
             raise InputError(f"Jacobian must have shape ({self.m}, {self.n}), got {J.shape}")
         A = self._A
         np.matmul(J, J.T, out=A)
+        if not math.isfinite(float(np.trace(A))):  # its diagonal sums every squared entry
+            raise InputError(f"Jacobian must be finite, got {J.tolist()}")
         lam = smallest_eigenvalue_sym3(A) if self.m == 3 else float(np.linalg.eigvalsh(A)[0])
         lam = max(lam, 0.0)
         self.sigma_min = math.sqrt(lam)

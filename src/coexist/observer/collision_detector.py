@@ -8,6 +8,7 @@ immediate (no minimum duration), which keeps the detection delay at one sample.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -57,6 +58,8 @@ class CollisionDetector:
         r = np.asarray(r)
         if r.shape != self.thresholds.shape:
             raise InputError(f"residual must have shape {self.thresholds.shape}, got {r.shape}")
+        if not (dt >= 0 and math.isfinite(dt)):  # the release dwell sums dt
+            raise InputError(f"dt must be a finite time step >= 0 [s], got {dt}")
         np.abs(r, out=self._abs)
         self._abs *= self._inv
         j = int(np.argmax(self._abs))
