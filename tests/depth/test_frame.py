@@ -63,6 +63,9 @@ def test_camera_pose_must_be_rigid() -> None:
     T[0, 0] = 2.0
     with pytest.raises(InputError, match="not a rigid transform"):
         Camera(K, T)
+    # the arguments in the wrong order: said at once, not a TypeError inside the pose check
+    with pytest.raises(InputError, match=r"intrinsics must be an Intrinsics .* got str"):
+        Camera("kinect", np.eye(4))  # type: ignore[arg-type]
 
 
 def test_look_at_builds_a_rigid_pose_or_says_why_it_cannot() -> None:

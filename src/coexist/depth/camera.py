@@ -171,6 +171,11 @@ class Camera:
     _world_to_camera: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
+        if not isinstance(self.intrinsics, Intrinsics):
+            raise InputError(
+                f"camera {self.name!r}: intrinsics must be an Intrinsics (e.g. KINECT_V2), got "
+                f"{type(self.intrinsics).__name__}; the order is Camera(intrinsics, pose, name)"
+            )
         # a read-only copy: the inverse below is computed once, and a caller's array changed
         # later must not move the camera behind it
         pose = np.array(check_rigid(self.pose, f"camera {self.name!r} pose"))
