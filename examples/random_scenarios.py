@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -203,7 +204,7 @@ def expected_states(metrics: dict[str, Any]) -> tuple[bool, bool]:
     return "relax" in during(s1, r1 + 0.5), "abort" in during(s2, r2 + 0.5)
 
 
-def strong_push_over_f_abort_s(log: dict[str, np.ndarray], f_abort: float) -> float:
+def strong_push_over_f_abort_s(log: Mapping[str, np.ndarray], f_abort: float) -> float:
     """How long the true contact force exceeded ``f_abort`` [N] while the strong push pressed
     (from its start until half a second after it lets go) [s]: a yielding arm can keep a push
     capped at 30-40 N under ``f_abort`` all along, and the abort is then not expected."""
@@ -235,7 +236,7 @@ def main() -> None:
         relax, abort = expected_states(m)
         with np.load(folder / "log.npz") as log:
             f_abort = sc.get("controller", {}).get("f_abort", ControllerConfig().f_abort)
-            over_s = strong_push_over_f_abort_s(dict(log), f_abort)
+            over_s = strong_push_over_f_abort_s(log, f_abort)  # reads only t and the force
         row = {
             "scenario": sc["name"],
             "camera_azimuth_deg": round(_camera_azimuth_deg(sc), 0),

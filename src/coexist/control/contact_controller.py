@@ -628,22 +628,19 @@ class ContactController:
             a += (1.0 - alpha) * self._blend_from
             b *= alpha
 
-        # the primary task's Jacobian, for the limiter's redistribution at a joint's guard
-        # (none in a joint-space return: no task then)
+        # the primary task's Jacobian, for the limiter's redistribution at a joint's guard,
         # and its null-space projector, for braking a self-motion within max_acceleration
+        # (neither in a safe stop or a joint-space return: no task then)
+        J_task: np.ndarray | None
         P_task: np.ndarray | None
         if st is ControlState.SAFE_STOP or joint_return:
-            P_task = None
+            J_task = P_task = None
         elif st is ControlState.ABORT:
-            P_task = Pc
+            J_task, P_task = Jc, Pc
         else:
-            P_task = P
-        if not cfg.limit_redistribution or P_task is None:
+            J_task, P_task = J, P
+        if not cfg.limit_redistribution:
             J_task = None
-        elif st is ControlState.ABORT:
-            J_task = Jc
-        else:
-            J_task = J
         dq = self.limiter.apply(q, a, b, self._dq, self._dq_prev, J_task, P_task)
         self._dq_prev[:] = dq
         diff = self._u

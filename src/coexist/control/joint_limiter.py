@@ -46,7 +46,7 @@ part of the change, ``(I - P) (dq_t - dq_prev)``), so the self-motion brakes at 
 the task keeps its velocity (``J P = 0``). Only if that does not suffice either (or without
 ``P``), the whole change from ``dq_prev`` is scaled (direction kept), and the task velocity with
 it. The results stay within the velocity limits where ``dq_prev`` and ``dq_t`` do (convex
-combinations; the carried self-motion is clipped to them); the position guard's clip is applied
+combinations; the carried share is chosen within them); the position guard's clip is applied
 again after it and takes precedence.
 """
 
@@ -133,6 +133,7 @@ class JointLimiter:
         self._e = np.empty(3)
         self._step = np.empty(n)
         self._carry = np.empty(n)
+        self._carry_dv = np.empty(n)
         self._pinv = DampedPseudoinverse(
             3, n, redistribution_sigma_threshold, redistribution_damping_max
         )
@@ -257,7 +258,6 @@ class JointLimiter:
             self.scale_change = 0.0
         else:  # the primary part alone changes too fast: scale its whole change
             self.carried = math.nan
-            np.subtract(pa, prev, out=dv)
             np.abs(dv, out=ratio)
             ratio /= dv_max
             self.scale_change = 0.0
@@ -270,7 +270,7 @@ class JointLimiter:
         """``out += c P (prev - out)`` with the smallest ``c`` in [0, 1] that keeps
         ``|out - prev| <= dv_max`` (within the velocity limits); False, ``out`` untouched,
         where none does."""
-        carry, dv, dv_max = self._carry, self._dv, self.dv_max
+        carry, dv, dv_max = self._carry, self._carry_dv, self.dv_max  # (self._dv untouched)
         assert dv_max is not None
         np.subtract(prev, out, out=dv)
         np.matmul(P, dv, out=carry)

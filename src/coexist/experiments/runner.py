@@ -503,17 +503,14 @@ def _joint_noise(sc: Scenario) -> JointNoise:
     return JointNoise(n.q_std, n.dq_std, n.tau_std, n.tau_bias)
 
 
-def _controller_config(sc: Scenario) -> ControllerConfig:
+def _controller(sc: Scenario, model: RobotModel, traj: Trajectory) -> ContactController:
+    """The scenario's controller; a bad ``[controller]`` value is named as that key, a gain
+    with the wrong number of values for this robot (known only once the controller is built)
+    as well."""
     try:
-        return ControllerConfig(**sc.controller)
+        cfg = ControllerConfig(**sc.controller)
     except CoexistError as exc:
         raise ConfigError(f"controller: {exc}") from exc
-
-
-def _controller(sc: Scenario, model: RobotModel, traj: Trajectory) -> ContactController:
-    """The scenario's controller; a gain with the wrong number of values for this robot (known
-    only now) is named as a ``[controller]`` key, as the other bad values are."""
-    cfg = _controller_config(sc)
     try:
         return ContactController(model, traj, cfg)
     except ConfigError as exc:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from coexist.bench import Figure, register, time_call
@@ -55,8 +57,6 @@ def _refine_figures(robot: RobotModel, rng: np.random.Generator) -> list[Figure]
     point 6 cm off), the coarse and the fine passes; ``observer.refine_one_fine_pass_ms``:
     the same with only the coarse best fine-searched (``relink_margin=inf``), timed in the
     same run."""
-    import math
-
     from coexist.experiments.observer_validation import sample_surface_point
     from coexist.observer import ContactRefiner
 
