@@ -26,6 +26,8 @@ def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
         metrics["refine_residual_std_nm"] = res.refine_residual_std.tolist()
     metrics["snapshots"] = [{"t": round(s["t"], 3), "state": s["state"]} for s in res.snapshots]
     metrics["cameras"] = res.cameras
+    if res.identification is not None:
+        metrics["identification"] = res.identification.as_dict()
     if res.stopped_at_s is not None:  # Ctrl-C: the metrics are of the part simulated
         metrics["stopped_at_s"] = res.stopped_at_s
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))

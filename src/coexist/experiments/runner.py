@@ -51,6 +51,7 @@ from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError, InputError
 from coexist.experiments.contact_worker import ContactWorker
 from coexist.experiments.vision import VisionPipeline
+from coexist.logs import differentiate
 from coexist.observer import (
     CollisionDetector,
     ContactRefiner,
@@ -64,6 +65,11 @@ from coexist.observer import (
 from coexist.observer.contact_refiner import DEFAULT_RESIDUAL_STD_NM
 from coexist.robot import RobotModel, load_description
 from coexist.robot.description import RobotDescription
+from coexist.robot.identification import (
+    ExcitationTrajectory,
+    Identification,
+    identify_inertial_parameters,
+)
 from coexist.robot.mismatch import scale_link_masses
 from coexist.sim.noise import JointNoise
 from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
@@ -395,30 +401,109 @@ class RunResult:
     #: the simulated time the run was stopped at [s] (Ctrl-C, or ``stop``), its log holding
     #: every tick until then; None: it ran its whole duration
     stopped_at_s: float | None = None
+    #: the observers' model identification before the calibration (``[observer]
+    #: identify_s``); None: the model as described
+    identification: Identification | None = None
 
 
-def _force_observer(sc: Scenario, model: RobotModel) -> MomentumObserver | None:
+def _force_observer(
+    sc: Scenario, model: RobotModel, torque_offset: np.ndarray | None = None
+) -> MomentumObserver | None:
     """The observer of ``observer.force_gain`` whose residual the force estimate uses (None:
     the force comes from the detection's residual)."""
     g = sc.observer.force_gain
     if g is None or g == sc.observer.gain:
         return None
-    return MomentumObserver(model, g, torque_sampling="mean")
+    return MomentumObserver(model, g, torque_offset=torque_offset, torque_sampling="mean")
+
+
+#: gain of the joint-space tracking of the identification's excitation [1/s]
+EXCITATION_TRACKING_GAIN = 5.0
+
+
+def identify_model(
+    sc: Scenario, desc: RobotDescription, world_desc: RobotDescription, q0: np.ndarray
+) -> Identification | None:
+    """Move the arm contact-free through an excitation about ``q0`` for
+    ``observer.identify_s`` and fit the observer's model to it (None when it is 0).
+
+    Raises:
+        ConfigError: the excitation touches something (the table, a neighbouring link's
+            obstacle): ``observer.identify_amplitude`` is too large for this posture.
+    """
+    oc = sc.observer
+    if oc.identify_s <= 0:
+        return None
+    with World(world_desc, WorldConfig(), cameras=[], q0=q0) as world:
+        model = RobotModel(desc, base_pose=world.robot.base_pose)
+        ex = ExcitationTrajectory(
+            q0, oc.identify_s, oc.identify_amplitude, model.q_min, model.q_max, seed=sc.seed
+        )
+        nz = _joint_noise(sc).sampler(model.n, sc.seed + 2000)
+        dt = world.config.fri.control_period_s
+        states = []
+        for _ in range(int(round(oc.identify_s / dt)) + 1):
+            s = nz(world.joint_state())
+            states.append(s)
+            touching = world.contacts()
+            if touching:
+                c = touching[0]
+                raise ConfigError(
+                    f"observer.identify_amplitude: the identification's excitation "
+                    f"({oc.identify_amplitude} rad) makes {c.link} touch {c.other!r} at "
+                    f"t = {s.t:.2f} s; lower it or start from another posture"
+                )
+            q_ref, dq_ref = ex(s.t)
+            world.command_velocity(dq_ref + EXCITATION_TRACKING_GAIN * (q_ref - s.q))
+            world.step_control_period()
+    t = np.array([s.t for s in states])
+    q = np.array([s.q for s in states])
+    dq = np.array([s.dq for s in states])
+    tau = np.array([s.tau for s in states])
+    ddq = differentiate(t, dq)
+
+    # each sample's torque is the mean over the period before it (World.joint_state): pair
+    # it with the motion at that period's middle
+    def mid(x: np.ndarray) -> np.ndarray:
+        return 0.5 * (x[1:] + x[:-1])
+
+    return identify_inertial_parameters(
+        model, mid(q), mid(dq), mid(ddq), tau[1:], prior_rel=oc.identify_prior, every=2
+    )
+
+
+def observer_model(model: RobotModel, identification: Identification | None) -> RobotModel:
+    """The model the observers use: ``model``, or it corrected by ``identification``."""
+    return model if identification is None else identification.apply(model)
+
+
+def _offset(identification: Identification | None) -> np.ndarray | None:
+    return None if identification is None else identification.torque_offset
 
 
 def calibrate_thresholds(
-    sc: Scenario, desc: RobotDescription, world_desc: RobotDescription, q0: np.ndarray
+    sc: Scenario,
+    desc: RobotDescription,
+    world_desc: RobotDescription,
+    q0: np.ndarray,
+    identification: Identification | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
     """Run the task contact-free for ``observer.calibration_s``; the detection thresholds
     [Nm] (n,) set from it, and the residual's standard deviation there [Nm] (n,) (None when
-    the scenario gives the thresholds and no run is made)."""
+    the scenario gives the thresholds and no run is made). ``identification``: the observer's
+    model and torque offset corrected by it (:func:`identify_model`)."""
     oc = sc.observer
     if oc.thresholds is not None:
         return np.array(oc.thresholds, dtype=float), None
     with World(world_desc, WorldConfig(), cameras=[], q0=q0) as world:
         model = RobotModel(desc, base_pose=world.robot.base_pose)
         ctrl = _controller(sc, model, make_trajectory(sc))
-        obs = MomentumObserver(model, oc.gain, torque_sampling="mean")
+        obs = MomentumObserver(
+            observer_model(model, identification),
+            oc.gain,
+            torque_offset=_offset(identification),
+            torque_sampling="mean",
+        )
         nz = _joint_noise(sc).sampler(model.n, sc.seed + 1000)
         dt = world.config.fri.control_period_s
         zero = ContactInput(np.zeros(3), None, None, False, None)
@@ -601,7 +686,8 @@ def _run_scenario(
     nominal = RobotModel(desc)
     traj = make_trajectory(sc)
     q0 = start_posture(sc, nominal, traj)
-    thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0)
+    identification = identify_model(sc, desc, world_desc, q0)
+    thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0, identification)
 
     cams = make_cameras(sc)  # the true cameras (the world's)
     # the cameras as the localisation knows them: with the scenario's calibration error, fitted
@@ -667,8 +753,13 @@ def _run_scenario(
             history=history,
             tie_padding=lc.tie_padding if lc.tie_break else None,
         )
-        obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
-        obs_force = _force_observer(sc, model)
+        # the observers' model: the kinematics are the same, the dynamics maybe identified
+        obs_model = observer_model(model, identification)
+        offset = _offset(identification)
+        obs = MomentumObserver(
+            obs_model, sc.observer.gain, torque_offset=offset, torque_sampling="mean"
+        )
+        obs_force = _force_observer(sc, obs_model, offset)
         det = CollisionDetector(thresholds)
         ctrl = _controller(sc, model, traj)
         nz = _joint_noise(sc).sampler(model.n, sc.seed)
@@ -922,6 +1013,7 @@ def _run_scenario(
             warm_up_s,
             camera_info,
             stopped_at,
+            identification,
         )
     finally:
         if worker is not None:

@@ -4,7 +4,17 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from coexist.robot.description import LinkGeometry, RobotDescription
-from coexist.robot.friction import JointFriction, SigmoidFriction, ViscousCoulombFriction
+from coexist.robot.friction import (
+    FrictionSum,
+    JointFriction,
+    SigmoidFriction,
+    ViscousCoulombFriction,
+)
+from coexist.robot.identification import (
+    ExcitationTrajectory,
+    Identification,
+    identify_inertial_parameters,
+)
 from coexist.robot.loader import BUILTIN_ROBOTS, load_description
 from coexist.robot.model import Dynamics, RobotModel
 
@@ -19,12 +29,16 @@ def load_robot(robot: str, package_dirs: Sequence[str | Path] = (), **kwargs: ob
 __all__ = [
     "BUILTIN_ROBOTS",
     "Dynamics",
+    "ExcitationTrajectory",
+    "FrictionSum",
+    "Identification",
     "JointFriction",
     "LinkGeometry",
     "RobotDescription",
     "RobotModel",
     "SigmoidFriction",
     "ViscousCoulombFriction",
+    "identify_inertial_parameters",
     "load_description",
     "load_robot",
 ]

@@ -77,3 +77,19 @@ PANDA_FRICTION = SigmoidFriction(
     phi2=(5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336),
     phi3=(0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526),
 )
+
+
+@dataclass(frozen=True)
+class FrictionSum(JointFriction):
+    """Two friction models' torques added (e.g. a model's own friction and what an
+    identification found beyond it, :mod:`coexist.robot.identification`)."""
+
+    first: JointFriction
+    second: JointFriction
+
+    def torque(self, dq: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        res = self.first.torque(dq) + self.second.torque(dq)
+        if out is None:
+            return res
+        out[...] = res
+        return out

@@ -118,6 +118,44 @@ class RobotModel:
         self._J6 = np.zeros((6, self.n))
         self._IS = np.hstack([np.eye(3), np.zeros((3, 3))])
 
+    def with_inertial_parameters(
+        self, parameters: np.ndarray, friction: JointFriction | None | str = "same"
+    ) -> RobotModel:
+        """A copy of this model (same kinematics, base pose and gravity; ``friction``: the
+        friction model of the copy, ``"same"``: this model's) whose
+        bodies have ``parameters``, (10 nb,) in Pinocchio's order per body (m [kg], m c
+        [kg m], Ixx, Ixy, Iyy, Ixz, Iyz, Izz [kg m^2] about the joint frame), e.g. those of
+        :func:`coexist.robot.identification.identify_inertial_parameters`.
+
+        Raises:
+            InputError: the wrong number of parameters, non-finite ones, or a body whose mass
+                is not > 0.
+        """
+        if isinstance(friction, str) and friction != "same":
+            raise InputError(f"friction must be a JointFriction, None or 'same', not {friction!r}")
+        p = np.asarray(parameters, dtype=float)
+        nb = self.model.njoints - 1
+        if p.shape != (10 * nb,) or not np.isfinite(p).all():
+            raise InputError(
+                f"parameters must be 10 finite values per body, ({10 * nb},); got {p.shape}"
+            )
+        masses = p[::10]
+        if np.any(masses <= 0):
+            raise InputError(
+                f"every body's mass must be > 0 [kg], got {masses.round(4).tolist()} (an "
+                "identification with a smaller prior_rel stays nearer the model's values)"
+            )
+        out = RobotModel(
+            self.description,
+            base_pose=self.base_pose,
+            gravity=tuple(float(g) for g in self.model.gravity.linear),  # type: ignore[arg-type]
+            friction=self.friction if isinstance(friction, str) else friction,
+        )
+        for b in range(nb):
+            out.model.inertias[b + 1] = pin.Inertia.FromDynamicParameters(p[10 * b : 10 * b + 10])
+        out.data = out.model.createData()
+        return out
+
     # ----------------------------------------------------------------- names and checks
     @property
     def name(self) -> str:

@@ -191,6 +191,15 @@ class ObserverConfig:
     # surface normal ("normal", coexist.observer.complete_along_normal), or left zero ("none":
     # eq. 5; docs/scenarios.md has the measurements behind this default)
     force_prior: str = "none"
+    # beyond the paper: before the calibration, move the arm contact-free through an
+    # excitation about the start posture for identify_s [s] (0: off) and fit the observer's
+    # model to it (coexist.robot.identification: inertial parameters towards the model's,
+    # with a relative spread identify_prior, friction and torque offsets); the joints swing
+    # up to identify_amplitude [rad] (docs/scenarios.md has the measurements under
+    # mass_spread)
+    identify_s: float = 0.0
+    identify_amplitude: float = 0.3
+    identify_prior: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -401,6 +410,19 @@ def _validate(sc: Scenario) -> None:
     if not (ob.margin > 0 and ob.floor >= 0):
         raise ConfigError(
             f"observer.margin must be > 0 and observer.floor >= 0 [Nm], got {ob.margin}, {ob.floor}"
+        )
+    if not (math.isfinite(ob.identify_s) and (ob.identify_s == 0 or ob.identify_s >= 2)):
+        raise ConfigError(
+            f"observer.identify_s: must be 0 (off) or a finite time >= 2 [s] (the excitation "
+            f"the model is fitted to), got {ob.identify_s}"
+        )
+    if not 0 < ob.identify_amplitude <= 1.5:
+        raise ConfigError(
+            f"observer.identify_amplitude: must be in (0, 1.5] [rad], got {ob.identify_amplitude}"
+        )
+    if not (math.isfinite(ob.identify_prior) and ob.identify_prior > 0):
+        raise ConfigError(
+            f"observer.identify_prior: must be a relative error > 0 [-], got {ob.identify_prior}"
         )
     for key, unit in (("q_std", "rad"), ("dq_std", "rad/s"), ("tau_std", "Nm")):
         if not getattr(sc.noise, key) >= 0:
