@@ -428,8 +428,8 @@ def identify_model(
     ``observer.identify_s`` and fit the observer's model to it (None when it is 0).
 
     Raises:
-        ConfigError: the excitation touches something (the table, a neighbouring link's
-            obstacle): ``observer.identify_amplitude`` is too large for this posture.
+        ConfigError: the excitation touches something (the table or the floor; this world
+            has no pushers): ``observer.identify_amplitude`` is too large for this posture.
     """
     oc = sc.observer
     if oc.identify_s <= 0:

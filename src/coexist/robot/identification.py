@@ -137,7 +137,7 @@ def identify_inertial_parameters(
         fit_friction: also fit a viscous and a Coulomb friction per joint beyond the model's
             own (no prior: a friction is not a small change of a parameter). On the real
             LWR4+ logs it is what keeps the fit from trading one joint for another
-            (``docs/measurements.md``).
+            (``docs/scenarios.md``, ``[observer] identify_s``).
         every: use every ``every``-th sample (the regressor costs about 20 us a sample).
 
     Raises:
@@ -199,12 +199,11 @@ def identify_inertial_parameters(
     if fit_friction:
         fv, fc = x[pi0.size + n : pi0.size + 2 * n], x[pi0.size + 2 * n :]
         friction = ViscousCoulombFriction(tuple(fv.tolist()), tuple(fc.tolist()), COULOMB_EPS)
-    after = (b - A @ x).reshape(len(idx), n)
     return Identification(
         parameters=pi0 + dpi,
         torque_offset=offset,
         rms_before_nm=np.sqrt(np.mean(e0**2, axis=0)),
-        rms_after_nm=np.sqrt(np.mean(after**2, axis=0)),
+        rms_after_nm=np.sqrt(np.mean(res**2, axis=0)),
         friction=friction,
         samples=len(idx),
         seconds=time.perf_counter() - t0,
@@ -253,7 +252,8 @@ class ExcitationTrajectory:
         # scale so that the largest excursion over the window is the amplitude
         ts = np.linspace(0, self.duration, 2001)
         shape = self._shape(ts)[0]  # (len(ts), n)
-        self._norm = np.max(np.abs(shape), axis=0)
+        norm = np.max(np.abs(shape), axis=0)
+        self._k = np.divide(self.amplitude, norm, out=np.zeros_like(norm), where=norm > 0)
 
     def _shape(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         t = np.atleast_1d(t)[:, None, None]
@@ -270,7 +270,4 @@ class ExcitationTrajectory:
         if not 0 <= t <= self.duration:
             return self.q0.copy(), np.zeros_like(self.q0)
         s, ds = self._shape(np.array([t]))
-        k = np.divide(
-            self.amplitude, self._norm, out=np.zeros_like(self._norm), where=self._norm > 0
-        )
-        return self.q0 + k * s[0], k * ds[0]
+        return self.q0 + self._k * s[0], self._k * ds[0]
