@@ -153,6 +153,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     keys = [k for k in metrics if "." in k]
     for k in keys:
         v = metrics[k]
+        if isinstance(v, dict):  # e.g. per link
+            v = " ".join(f"{name}={x:.4g}" for name, x in v.items())
         print(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
     print("states: " + " -> ".join(f"{s['state']}@{s['t']:.2f}s" for s in metrics["states"]))
     print(f"wrote {args.out}/metrics.json, log.npz, fig5.png, snapshots.png")

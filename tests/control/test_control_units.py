@@ -379,3 +379,47 @@ def test_singular_contact_jacobians_are_handled(lwr):
         for k in range(30)
     ]
     assert ControlState.RELAX not in states and states[-1] is ControlState.SAFE_STOP
+
+
+def _abort_commands(lwr, q0, filter_hz, forces):
+    """Commands of a controller held at q0 that aborts on a point of link 4 under ``forces``."""
+    # K_a small enough that the command stays within the joint velocity limits
+    cfg = ControllerConfig(force_filter_hz=filter_hz, max_contact_speed=math.inf, k_a=0.004)
+    ctrl = ContactController(lwr, Hexagon(), cfg)
+    point = (
+        lwr.link_pose(q0, "link4")[:3, :3] @ [0.06, 0.0, 0.1] + lwr.link_pose(q0, "link4")[:3, 3]
+    )
+    out, states = [], []
+    for k, f in enumerate(forces):
+        o = ctrl.step(0.005 * k, q0, ContactInput(f, "link4", point, True, 0.005 * k))
+        out.append(o.dq)
+        states.append(o.state)
+    return np.array(out), states
+
+
+def test_the_force_filter_damps_a_force_that_reverses_every_period(lwr):
+    # a force alternating about 40 N every 5 ms, the 100 Hz content of a contact loop that
+    # oscillates: the admittance's answer to it is cut by a first-order low-pass's gain at
+    # the Nyquist frequency, alpha / (2 - alpha); the mean answer is the same, and the states
+    # see the force itself (the abort starts at the first period either way)
+    _, q0 = _controller(lwr)
+    n = 400
+    sign = np.where(np.arange(n) % 2 == 0, 1.0, -1.0)
+    forces = [np.array([0.0, 40.0 + 6.0 * s, 0.0]) for s in sign]
+    raw, st_raw = _abort_commands(lwr, q0, None, forces)
+    filt, st_filt = _abort_commands(lwr, q0, 5.0, forces)
+    assert st_raw == st_filt and st_raw[0] is ControlState.ABORT
+    alpha = 1.0 - math.exp(-2.0 * math.pi * 5.0 * 0.005)
+    late = slice(n - 100, n)  # past the blend (N_s) and the filter's settling
+
+    def swing(dq):  # the period-2 component of the command [rad/s]
+        return np.abs(np.diff(dq[late], axis=0)).mean(axis=0) / 2.0
+
+    ratio = swing(filt).max() / swing(raw).max()
+    assert swing(raw).max() > 0.02 and np.abs(raw).max() < 0.9 * lwr.dq_max.min()
+    assert ratio == pytest.approx(alpha / (2.0 - alpha), rel=0.03), ratio
+    np.testing.assert_allclose(filt[late].mean(0), raw[late].mean(0), atol=0.02 * np.abs(raw).max())
+    assert ControllerConfig(force_filter_hz=0).force_filter_hz is None  # off
+    for bad in (-1.0, math.inf, math.nan):
+        with pytest.raises(ConfigError, match="force_filter_hz"):
+            ControllerConfig(force_filter_hz=bad)

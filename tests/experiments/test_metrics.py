@@ -48,3 +48,33 @@ def test_task_errors_leave_out_the_resume_after_an_abort() -> None:
     seq = ["idle", "abort", "idle", "relax", "idle", "relax", "idle"]
     assert [s["state"] for s in m["states"]] == seq
     assert m["detection.false_alarms"] == 0 and m["detection.missed"] == 0
+
+
+def test_chatter_counts_reversals_of_the_command_only() -> None:
+    from coexist.experiments.metrics import CHATTER_RAD_S, chatter_ticks
+
+    n = 200
+    smooth = np.outer(np.sin(np.linspace(0.0, 3.0, n)), np.ones(7))  # 1 rad/s over 1 s
+    assert chatter_ticks(smooth) == 0
+    flip = smooth.copy()
+    flip[100:120:2, 3] += 2.0 * CHATTER_RAD_S  # ten periods 1 rad/s up, then back down
+    # each raised period is a reversal, and so is each period between two of them
+    assert chatter_ticks(flip) == 19
+    small = smooth.copy()
+    small[100:120:2, 3] += 0.8 * CHATTER_RAD_S  # reversals under the threshold
+    assert chatter_ticks(small) == 0
+    assert chatter_ticks(smooth[:2]) == 0
+
+
+def test_force_error_per_touched_link() -> None:
+    t = np.arange(0.0, 1.0, 0.005)
+    n = t.size
+    log = _log([(0.0, ControlState.RELAX)], np.zeros(n), t)
+    log["detected"][:] = True
+    log["point_est"][:] = 0.0
+    log["force_true"][:, 1] = 10.0
+    log["link_true"] = np.array(["link3"] * 120 + ["link5"] * 80)
+    log["force_est"][:, 1] = np.where(log["link_true"] == "link3", 7.5, 9.8)  # 25 %, 2 %
+    m = compute_metrics(log, 1.0, [], [])
+    assert m["force.rel_error_median_by_link"] == pytest.approx({"link3": 0.25, "link5": 0.02})
+    assert m["force.rel_error_median"] == pytest.approx(0.25)  # the run's median: link 3's

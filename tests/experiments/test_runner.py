@@ -219,7 +219,12 @@ def test_force_gain_estimates_eq5_from_a_faster_residual():
 
 
 def test_strong_push_aborts_and_resumes():
-    sc = _scenario([_push("link3", 2.5, 4.5, 35.0)], 9.0)
+    # on link 4 (J_c of full rank). The same push on link 3 at this posture relaxes only: its
+    # true force stays at 18-20 N (p95) while the relax term yields, and its peak of 32 N reads
+    # as 24 N (eq. 5 cannot see the part along the line through the shoulder). Before the
+    # controller's force filter (force_filter_hz) the command's 100 Hz cycle shook the hand
+    # into 43 N spikes, read as 32 N, which aborted
+    sc = _scenario([_push("link4", 2.5, 4.5, 35.0)], 9.0)
     res = run_scenario(sc, progress=False)
     states = res.log["state"]
     names = ["idle", "relax", "abort", "safe_stop"]
@@ -528,11 +533,24 @@ def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
     states = state_changes(log["t"], log["state"])
     aborts = [s["t"] for s in states if s["state"] == "abort"]
     assert aborts and aborts[0] < 8.0, states  # the abort that got stuck before
-    assert states[-1]["state"] == "idle" and states[-1]["t"] < sc.duration - 1.5, states
+    # the abort is left for idle once the hands are gone (after 14.5 s)
+    back = [s["t"] for s in states if s["state"] == "idle" and s["t"] > 14.5]
+    assert back and back[0] < sc.duration - 1.5, states
     t, e = log["t"], np.linalg.norm(log["admittance_error"], axis=1)
-    # the error the shove left (0.7 m and more) is undone, and the task tracked again
+    # the error the shove left (0.7 m and more) is undone
     assert e[(t > 12.0) & (t < 13.5)].max() > 0.5
-    assert log["task_error"][t > states[-1]["t"] + 0.5].max() < 1e-3
+    assert e[(t > back[0] - 0.1) & (t < back[0])].max() < 0.01
+    # with the force filter (ControllerConfig.force_filter_hz) the resumed arm's link 6 meets
+    # the first hand, parked at (0.08, 0.70, 0.58) m, 0.14 s after the return (before it, the
+    # arm came back 40 ms sooner, passed, and tracked its task within 1 mm): a real contact
+    # the camera cannot see, so a safe stop that holds while the hand rests there, as designed
+    later = [s for s in states if s["t"] > back[0]]
+    for s in later:
+        assert s["state"] == "safe_stop", states
+        near = (t > s["t"] - 0.1) & (t <= s["t"])
+        assert np.linalg.norm(log["force_true"][near], axis=1).max() > 0.5, s  # not a false alarm
+    if not later:
+        assert log["task_error"][t > back[0] + 0.5].max() < 1e-3
     model = RobotModel(load_description("panda"))
     q = log["q"]
     assert np.all(q >= model.q_min - 1e-3) and np.all(q <= model.q_max + 1e-3)

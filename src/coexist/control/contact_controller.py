@@ -52,6 +52,12 @@ Transitions:
   A new contact is then handled again like the first one.
 - RELAX <-> IDLE switch as in the paper (eq. 12), without blending; the task clock runs on.
 
+The force the relax and abort motions answer is ``F`` low-passed at ``force_filter_hz`` (5 Hz;
+not in the paper); the state machine's thresholds see ``F`` itself. Without it the 200 Hz loop
+command -> arm -> residual -> ``F`` -> command has a gain over 1 at 100 Hz: ``F`` reads the
+inertia of the hand the arm pushes back and, with an inexact model, the arm's own acceleration,
+and the command reverses every period (see :class:`~coexist.control.ControllerConfig`).
+
 Discrete time, eq. 15: ``dq_c,k = dq_k + lambda P_k dq_c,k-1`` with ``P_k`` the null-space projector
 of the task being executed (``P`` in IDLE/RELAX, ``P_c`` in ABORT — in abort the contact is the
 task). Then :class:`~coexist.control.joint_limiter.JointLimiter` enforces velocity and position
@@ -229,6 +235,7 @@ class ContactController:
         self._b = np.empty(n)
         self._dq = np.zeros(n)
         self._zero3 = np.zeros(3)
+        self._df = np.empty(3)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -259,6 +266,8 @@ class ContactController:
         self._stall_e2 = math.inf
         self._joint_return = False
         self._relax_low_since: float | None = None
+        self._f_motion = np.zeros(3)  # the force the relax and abort motions use [N]
+        self._t_f: float | None = None
         self.q_cd: np.ndarray | None = None
         self._onset_fk = False
         self._anchor_fid = -1
@@ -471,6 +480,16 @@ class ContactController:
                     M = data.oMf[fid]
                     self._pt_local[:] = M.rotation.T @ (p - M.translation)
                     self._pt_fid, self._pt_time = fid, tp
+        # the force the motion answers: low-passed (force_filter_hz), the states see F itself
+        if cfg.force_filter_hz is None:
+            self._f_motion[:] = f
+        else:
+            dt_f = cfg.control_period if self._t_f is None else t - self._t_f
+            alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.force_filter_hz * dt_f)
+            np.subtract(f, self._f_motion, out=self._df)
+            self._df *= alpha
+            self._f_motion += self._df
+        self._t_f = t
         need = detected or f_norm > cfg.f_relax
         if need:
             if self._need_since is None:
@@ -571,7 +590,7 @@ class ContactController:
                 self._point_world(self._pt_fid, self._pt_local, data, self._xc)
                 Jc = self._contact_jacobian(self._pt_fid, self._xc)
                 Jcp = self.contact_pinv.compute(Jc, out=self._Jcp)
-                np.multiply(self.k_f, f, out=self._w3)
+                np.multiply(self.k_f, self._f_motion, out=self._w3)
                 wn += Jcp @ self._w3
                 self._onset_kinematics()
                 if self._onset_fk:
@@ -603,7 +622,7 @@ class ContactController:
             # F_a = F + K_e (x_c,d - x_c),  xc_dot = K_a F_a   (eq. 6)
             xcd = self._w3
             np.multiply(self.k_e, e, out=xcd)
-            xcd += f
+            xcd += self._f_motion
             xcd *= self.k_a
             speed = norm(xcd)
             if speed > cfg.max_contact_speed:

@@ -42,6 +42,18 @@ class ControllerConfig:
             which chatters while a push hovers around 5 N), and only after it has stayed there
             for ``relax_dwell`` [s] (the link yields and the push returns within that time).
         contact_sigma_threshold, contact_damping_max: damped pseudoinverse of ``J_c`` [m/rad].
+        force_filter_hz: cut-off [Hz] of the first-order low-pass the force ``F`` goes through
+            before it enters the relax term (``J_c# K_f F``) and the admittance (eq. 6); the
+            transitions (eq. 13) use ``F`` unfiltered. Not in the paper; 0 or None: no filter
+            (the paper's controller; a scenario writes 0). Why:
+            ``F`` answers the command within one period (the residual sees the inertia and the
+            damping of the hand the yielding arm pushes back, and, when the dynamic model is
+            off, the arm's own acceleration ``(M - M_hat) q_ddot``), so the loop command ->
+            ``F`` -> command has a gain over 1 at the 100 Hz Nyquist frequency with ``K_a = 0.5``
+            and the command reverses every 5 ms, by up to the velocity limit. 5 Hz (a 32 ms
+            time constant, a virtual mass of ``1 / (2 pi 5 K_a) = 64 g`` on the admittance)
+            removes that on ``paper`` and under a 5 % mass error with an identified model,
+            where 10 Hz does not; docs/scenarios.md has the measurements.
         max_contact_speed: cap on ``||xc_dot||`` of the admittance [m/s] (not in the paper: with
             ``K_a = 0.5`` a 25 N push asks 12.5 m/s; the cap keeps the retreat smooth, direction
             unchanged). ``math.inf`` disables it.
@@ -117,6 +129,7 @@ class ControllerConfig:
     limit_deceleration: float = 10.0
     max_acceleration: Gain | None = None
     limit_redistribution: bool = True
+    force_filter_hz: float | None = 5.0
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -146,6 +159,10 @@ class ControllerConfig:
         )  # fmt: skip
         if self.max_acceleration is not None:
             positive += ("max_acceleration",)
+        if self.force_filter_hz == 0.0:
+            object.__setattr__(self, "force_filter_hz", None)  # off, as a scenario writes it
+        if self.force_filter_hz is not None:
+            positive += ("force_filter_hz",)
         for name in positive:
             if np.any(np.asarray(getattr(self, name), dtype=float) <= 0.0):
                 raise ConfigError(f"ControllerConfig.{name} must be > 0, got {getattr(self, name)}")

@@ -33,6 +33,14 @@ Keys (stable; units in the names):
 - ``force.rel_error_full_rank_median``: ``force.rel_error_median`` over the ticks whose true
   contact Jacobian has full rank (3 observable force directions, as in the observer's
   validation on links 4-7), with ``force.full_rank_fraction`` the share of those ticks.
+- ``force.rel_error_median_by_link``: ``force.rel_error_median`` per touched link (the true
+  contact's main link), ``{link: median}``: the run's median mixes its contacts by their
+  number of ticks, and the links differ (on the LWR4+'s link 3 eq. 5 cannot see the force
+  along the line through the shoulder).
+- ``control.chatter_ticks``: control periods in which some joint's command reverses: its
+  changes into and out of the period have opposite signs and both exceed
+  :data:`CHATTER_RAD_S` (a 100 rad/s^2 swing each way at 200 Hz); 0 when the contact loop is
+  stable (``[controller] force_filter_hz``).
 - ``task.error_m_max_idle``, ``task.error_m_max_relax``: largest end-effector path error in
   those states [m], away from a resume (a return to idle) by 1 s: a relax that begins while
   the arm is still blending back onto its path after an abort inherits that path error (idle:
@@ -61,6 +69,20 @@ import numpy as np
 from coexist.control.contact_controller import ControlState
 
 STATES = list(ControlState)
+
+#: change of a joint's command [rad/s] into and out of a control period over which a reversal
+#: counts in ``control.chatter_ticks``
+CHATTER_RAD_S = 0.5
+
+
+def chatter_ticks(dq_cmd: np.ndarray, threshold: float = CHATTER_RAD_S) -> int:
+    """Periods of the (T, n) command [rad/s] where a joint's change reverses, both over
+    ``threshold`` [rad/s] (``control.chatter_ticks``)."""
+    if len(dq_cmd) < 3:
+        return 0
+    d = np.diff(dq_cmd, axis=0)
+    rev = (d[1:] * d[:-1] < 0.0) & (np.minimum(np.abs(d[1:]), np.abs(d[:-1])) > threshold)
+    return int(np.count_nonzero(rev.any(axis=1)))
 
 
 def contact_events(
@@ -151,6 +173,11 @@ def compute_metrics(
         e_tp = np.linalg.norm(tp - log["force_true"][fsel], axis=1) / f_true[fsel]
         true_point_rel = list(e_tp[np.isfinite(e_tp)])
         full_rank_rel = list(frel[log["force_true_rank"][fsel] == 3])
+    by_link: dict[str, float] = {}
+    if "link_true" in log:
+        links = np.asarray(log["link_true"])[fsel]
+        for name in sorted({str(x) for x in links} - {""}):
+            by_link[name] = float(np.median(frel[links == name]))
     state = log["state"]
     idle_code, relax_code = STATES.index(ControlState.IDLE), STATES.index(ControlState.RELAX)
     # ticks away from a return to idle (the resume blend, whose path error is the abort's);
@@ -192,6 +219,8 @@ def compute_metrics(
             len(full_rank_rel) / int(fsel.sum()) if has_true_point and fsel.any() else None
         ),
         "force.samples": int(fsel.sum()),
+        "force.rel_error_median_by_link": by_link,
+        "control.chatter_ticks": chatter_ticks(log["dq_cmd"]) if "dq_cmd" in log else None,
         "task.error_m_max_idle": mx(te[idle]),
         "task.error_m_max_relax": mx(te[relax]),
         "task.error_m_max_relax_all": mx(te[relax_all]),
