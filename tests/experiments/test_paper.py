@@ -133,9 +133,11 @@ def test_force_per_link(paper):
 
 def test_the_command_does_not_chatter(paper):
     # periods in which a joint's command reverses by over 0.5 rad/s each way: seed 0 0 (seeds
-    # 1-4: 20, 21, 16, 5, all in the wedge's abort with the upper arm upright, q2 near 0, where
-    # J_c of link 3 is nearly singular); 359 without the force filter (166-334 over seeds 1-4),
-    # the command flipping every 5 ms through the first push and both aborts on link 3
+    # 1-4: 20, 21, 16, 5, isolated ones in the wedge's abort: as the contact fades to 1-2 N the
+    # admittance, at its 0.25 m/s cap from 0.5 N on (K_a = 0.5), follows that estimate's
+    # wandering direction through link 3's nearly singular J_c, the upper arm upright); 359
+    # without the force filter (166-334 over seeds 1-4), the command flipping every 5 ms through
+    # the first push and both aborts on link 3
     _, m, _ = paper
     assert m["control.chatter_ticks"] <= 40
 
