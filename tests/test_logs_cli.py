@@ -238,3 +238,56 @@ def test_module_entry_point_runs():
 
     r = subprocess.run([sys.executable, "-m", "coexist", "--help"], capture_output=True, text=True)
     assert r.returncode == 0 and "check-model" in r.stdout
+
+
+def test_identify_then_check_calibrate_and_detect_with_the_fit(tmp_path, capsys):
+    # fitted on m1, the LWR4+'s model predicts m3 (faster, not seen by the fit) to 0.2-0.7 Nm
+    # RMS against 0.3-2.6 Nm (measured: [1.10 2.07 0.30 2.62 0.87 0.77 0.29] ->
+    # [0.71 0.41 0.29 0.38 0.29 0.32 0.23] Nm), and thresholds calibrated on m1 with it at
+    # margin 2 are [1.48 1.36 1.50 1.95 2.18 1.16 0.86] Nm against [2.53 4.48 1.53 5.55 3.93
+    # 1.40 0.80] without it at the default 1.5, with no event in m2 or m3 either way (at 1.5
+    # with the fit: 7 events in m3, its residual 1.01-1.19 times the thresholds of joints 1-2)
+    m1, m2, m3 = (str(real_path("lwr4plus_free_motion", f"{k}.npz")) for k in ("m1", "m2", "m3"))
+    fit, th, th_fit = tmp_path / "fit.json", tmp_path / "th.json", tmp_path / "th_fit.json"
+    assert main(["identify", m1, "--robot", "lwr4p", "--json", str(fit)]) == 0
+    assert "RMS fit" in capsys.readouterr().out
+
+    def rms(*extra):
+        out = tmp_path / "rms.json"
+        assert main(["check-model", m3, "--robot", "lwr4p", "--json", str(out), *extra]) == 0
+        return np.array(json.loads(out.read_text())["rms_nm"])
+
+    before, after = rms(), rms("--identified", str(fit))
+    assert after[1] < 0.3 * before[1] and after[3] < 0.3 * before[3], (before, after)
+    assert np.all(after <= before + 0.02), (before, after)
+    base = ["--robot", "lwr4p", "--json"]
+    assert main(["calibrate", m1, *base, str(th)]) == 0
+    assert (
+        main(["calibrate", m1, *base, str(th_fit), "--identified", str(fit), "--margin", "2"]) == 0
+    )
+    r_low = np.array(json.loads(th.read_text())["r_low_nm"])
+    r_fit = np.array(json.loads(th_fit.read_text())["r_low_nm"])
+    assert r_fit[1] < 0.4 * r_low[1] and r_fit[3] < 0.4 * r_low[3], (r_low, r_fit)
+    for log in (m2, m3):
+        ev = tmp_path / "ev.json"
+        args = [
+            "detect",
+            log,
+            *base,
+            str(ev),
+            "--thresholds",
+            str(th_fit),
+            "--identified",
+            str(fit),
+        ]
+        assert main(args) == 0
+        assert json.loads(ev.read_text())["count"] == 0, log
+    # a fit of another robot, or no such file, is refused with the command to make one
+    from coexist.errors import ConfigError
+    from coexist.robot import Identification, load_robot
+
+    with pytest.raises(ConfigError, match="identified for robot 'lwr4p', not 'panda'"):
+        Identification.load(fit, load_robot("panda"))
+    capsys.readouterr()
+    assert main(["calibrate", m1, "--robot", "lwr4p", "--identified", str(tmp_path / "no")]) == 2
+    assert "coexist identify" in capsys.readouterr().err

@@ -39,6 +39,16 @@ def _robot(args: argparse.Namespace, **kwargs: object) -> RobotModel:
     return load_robot(args.robot, package_dirs=args.package_dir, **kwargs)
 
 
+def _identified(args: argparse.Namespace, robot: RobotModel) -> RobotModel:
+    """``robot`` with the inertial parameters and friction of ``--identified FILE`` (from
+    ``coexist identify``), or ``robot`` itself without it."""
+    if not getattr(args, "identified", None):
+        return robot
+    from coexist.robot import Identification
+
+    return Identification.load(args.identified, robot).apply(robot)
+
+
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
     if path:  # checked, its folder made, by main() before the command ran
         Path(path).write_text(json.dumps(payload, indent=2))
@@ -49,6 +59,14 @@ def cmd_check_model(args: argparse.Namespace) -> int:
 
     robot = _robot(args, friction=None if args.no_friction else "default")
     log = _load_log(args, robot)
+    if args.identified:
+        from dataclasses import replace
+
+        from coexist.robot import Identification
+
+        ident = Identification.load(args.identified, robot)
+        robot = ident.apply(robot)
+        log = replace(log, tau=log.tau - ident.torque_offset)  # the fit's sensor bias
     res = check_model(robot, log, with_friction=not args.no_friction)
     print(
         f"{log.source}: {log.n_samples} samples, robot {robot.name}, friction "
@@ -70,6 +88,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     log = _load_log(args, robot)
+    robot = _identified(args, robot)
     th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
     print(
         f"{log.source}: {log.n_samples} contact-free samples, K_I = {args.gain} 1/s, "
@@ -89,12 +108,49 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    from coexist.robot import identify_inertial_parameters
+
+    robot = _robot(args)
+    log = _load_log(args, robot)
+    ident = identify_inertial_parameters(
+        robot,
+        log.q,
+        log.dq,
+        log.ddq,
+        log.tau,
+        prior_rel=args.prior,
+        fit_friction=not args.no_friction_fit,
+        every=args.every,
+    )
+    print(
+        f"{log.source}: {ident.samples} contact-free samples (every {args.every}), prior "
+        f"{args.prior:g} of each parameter, fitted in {ident.seconds:.2f} s"
+    )
+    print(
+        f"{'joint':>14s} {'RMS model [Nm]':>15s} {'RMS fit [Nm]':>13s} {'offset [Nm]':>12s} "
+        f"{'viscous [Nm s]':>15s} {'Coulomb [Nm]':>13s}"
+    )
+    fr = ident.friction
+    for j, name in enumerate(robot.joint_names):
+        visc = f"{fr.viscous[j]:15.3f}" if fr is not None else f"{'-':>15s}"
+        coul = f"{fr.coulomb[j]:13.3f}" if fr is not None else f"{'-':>13s}"
+        print(
+            f"{name:>14s} {ident.rms_before_nm[j]:15.3f} {ident.rms_after_nm[j]:13.3f} "
+            f"{ident.torque_offset[j]:12.3f} {visc} {coul}"
+        )
+    if args.json:
+        ident.save(args.json, robot=robot.name, source=log.source)
+    return 0
+
+
 def cmd_detect(args: argparse.Namespace) -> int:
     from coexist.observer import CollisionDetector, MomentumObserver, Thresholds, detect_events
 
     robot = _robot(args)
     th = Thresholds.load(args.thresholds, n_joints=robot.n, robot=robot.name)
     log = _load_log(args, robot)
+    robot = _identified(args, robot)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     t = log.t - log.t[0]
@@ -440,6 +496,14 @@ def _log_arguments(c: argparse.ArgumentParser, json_help: str) -> None:
     )
 
 
+def _identified_argument(c: argparse.ArgumentParser) -> None:
+    c.add_argument(
+        "--identified",
+        metavar="FILE",
+        help="use the robot model fitted by coexist identify (its JSON file)",
+    )
+
+
 def _load_log(args: argparse.Namespace, robot: RobotModel) -> JointLog:
     """The log named on the command line, mapped with --key and cut with --samples, its joint
     positions within ``robot``'s limits."""
@@ -469,7 +533,25 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check-model", help="inverse dynamics of a recorded motion vs its torques")
     _log_arguments(c, "write the per-joint RMS (key rms_nm) to this file")
     c.add_argument("--no-friction", action="store_true", help="leave the friction model out")
+    _identified_argument(c)
     c.set_defaults(fn=cmd_check_model)
+
+    c = sub.add_parser(
+        "identify", help="inertial parameters, friction and torque offsets from a contact-free log"
+    )
+    _log_arguments(c, "write the fit to this file (for --identified of the other commands)")
+    c.add_argument("--samples", metavar="START:STOP", help="use only these samples")
+    c.add_argument(
+        "--prior",
+        type=float,
+        default=0.1,
+        help="the model's expected relative error of each parameter (default 0.1)",
+    )
+    c.add_argument("--every", type=int, default=2, help="use every N-th sample (default 2)")
+    c.add_argument(
+        "--no-friction-fit", action="store_true", help="fit no viscous and Coulomb friction"
+    )
+    c.set_defaults(fn=cmd_identify)
 
     for name, fn, helptext in (
         ("calibrate", cmd_calibrate, "detection thresholds from a contact-free log"),
@@ -484,6 +566,7 @@ def build_parser() -> argparse.ArgumentParser:
             c.add_argument("--floor", type=float, default=0.05, help="added to thresholds [Nm]")
         else:
             c.add_argument("--thresholds", required=True, help="JSON file from calibrate")
+        _identified_argument(c)
         c.set_defaults(fn=fn)
 
     b = sub.add_parser("bench", help="timings (min/median/max) with the machine recorded")

@@ -71,6 +71,43 @@ def test_identification_recovers_a_mismatched_model_away_from_the_excitation() -
     )
     assert np.median(before) > 0.3
     assert np.max(after) < 0.15 and np.median(after) < 0.25 * np.median(before)
+    _check_save_and_load(ident, model, q, dq, ddq)
+
+
+def _check_save_and_load(ident, model, q, dq, ddq) -> None:
+    # the JSON file of coexist identify gives back the same corrected model
+    import json
+    import tempfile
+    from pathlib import Path
+
+    from coexist.errors import ConfigError
+    from coexist.robot import Identification, load_robot
+
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "fit.json"
+        ident.save(path, robot=model.name, source="test")
+        back = Identification.load(path, model)
+        a, b = ident.apply(model), back.apply(model)
+        for k in range(0, len(q), 97):
+            np.testing.assert_allclose(
+                b.inverse_dynamics(q[k], dq[k], ddq[k]) + b.friction_torque(dq[k]),
+                a.inverse_dynamics(q[k], dq[k], ddq[k]) + a.friction_torque(dq[k]),
+                atol=1e-9,
+            )
+        np.testing.assert_array_equal(back.torque_offset, ident.torque_offset)
+        with pytest.raises(ConfigError, match="not 'panda'"):
+            Identification.load(path, load_robot("panda"))
+        d2 = json.loads(path.read_text())
+        d2["parameters"] = d2["parameters"][:-10]  # one body short
+        path.write_text(json.dumps(d2))
+        with pytest.raises(ConfigError, match="60 parameters and 7 joints.*has 70 and 7"):
+            Identification.load(path, model)
+        del d2["parameters"]
+        path.write_text(json.dumps(d2))
+        with pytest.raises(ConfigError, match="not a coexist identification file"):
+            Identification.load(path)
+        with pytest.raises(ConfigError, match="does not exist.*coexist identify"):
+            Identification.load(Path(d) / "none.json")
 
 
 def test_identification_on_the_real_lwr4p_predicts_another_trajectory() -> None:

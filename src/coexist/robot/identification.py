@@ -15,14 +15,17 @@ faded in and out (the periodic excitation of identification practice, Swevers et
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
-from coexist.errors import InputError
+from coexist._paths import missing_file
+from coexist.errors import ConfigError, InputError
 from coexist.robot.friction import FrictionSum, ViscousCoulombFriction
 from coexist.robot.model import RobotModel
 
@@ -91,6 +94,65 @@ class Identification:
             "samples": self.samples,
             "seconds": self.seconds,
         }
+
+    def save(self, path: str | Path, robot: str, source: str = "") -> None:
+        """Write the fit to a JSON file (``coexist identify --json``), for the robot named
+        ``robot`` and fitted on ``source`` (e.g. the log's path)."""
+        d: dict[str, object] = {"robot": robot, "source": source, **self.as_dict()}
+        d["parameters"] = self.parameters.tolist()
+        if self.friction is not None:
+            d["coulomb_eps_rad_s"] = self.friction.dq_eps
+        Path(path).write_text(json.dumps(d, indent=2))
+
+    @staticmethod
+    def load(path: str | Path, model: RobotModel | None = None) -> Identification:
+        """A fit saved by :meth:`save`; with ``model``, checked to be that robot's (its name
+        and its number of bodies and joints).
+
+        Raises:
+            ConfigError: a missing or malformed file, or a fit of another robot.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(
+                f"identification file {path} {missing_file(path)} (make it: coexist identify "
+                "LOG --robot NAME --json FILE)"
+            )
+        try:
+            d = json.loads(path.read_text())
+            offset = np.asarray(d["torque_offset_nm"], float)
+            friction = None
+            if d["viscous_nms_per_rad"] is not None:
+                friction = ViscousCoulombFriction(
+                    tuple(float(v) for v in d["viscous_nms_per_rad"]),
+                    tuple(float(v) for v in d["coulomb_nm"]),
+                    float(d["coulomb_eps_rad_s"]),
+                )
+            ident = Identification(
+                np.asarray(d["parameters"], float),
+                offset,
+                np.asarray(d["rms_before_nm"], float),
+                np.asarray(d["rms_after_nm"], float),
+                friction,
+                int(d["samples"]),
+                float(d["seconds"]),
+            )
+            robot = str(d["robot"])
+        except (KeyError, ValueError, TypeError) as exc:
+            raise ConfigError(f"{path}: not a coexist identification file ({exc!r})") from exc
+        if model is not None:
+            if robot != model.name:
+                raise ConfigError(
+                    f"{path}: identified for robot {robot!r}, not {model.name!r}; fit this "
+                    f"robot's with coexist identify LOG --robot {model.name} --json FILE"
+                )
+            size = inertial_parameters(model).size
+            if ident.parameters.shape != (size,) or offset.shape != (model.n,):
+                raise ConfigError(
+                    f"{path}: {ident.parameters.size} parameters and {offset.size} joints, "
+                    f"robot {model.name!r} has {size} and {model.n}"
+                )
+        return ident
 
 
 def _prior_std(pi0: np.ndarray, prior_rel: float) -> np.ndarray:
