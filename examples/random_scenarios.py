@@ -12,6 +12,7 @@ beside its outputs (``coexist run DIR/scenario.toml`` replays it).
     python examples/random_scenarios.py --n 12 --out sweep/            # LWR4+
     python examples/random_scenarios.py --n 12 --robot panda --out sweep_panda/
     python examples/random_scenarios.py --n 12 --box --out sweep_box/  # the box pushes hard
+    python examples/random_scenarios.py --n 12 --mass-spread 0.05 --identify-s 20 --out sweep_mm/
 
 The results of seeds 0-11 (and what falls short of the bars) are in ``docs/scenarios.md``.
 """
@@ -85,11 +86,19 @@ def link_axes(robot: str) -> dict[str, tuple[np.ndarray, np.ndarray, float]]:
 
 
 def draw_scenario(
-    robot: str, seed: int, force_prior: str | None = None, box: bool = False
+    robot: str,
+    seed: int,
+    force_prior: str | None = None,
+    box: bool = False,
+    mass_spread: float = 0.0,
+    identify_s: float = 0.0,
 ) -> dict[str, Any]:
     """The scenario of ``seed`` as the dictionary its TOML file holds (``force_prior``: the
     ``[observer] force_prior`` to set, None: the default; ``box``: the strong push made with
-    the paper's box, a 14 cm cube held by a person, instead of a hand)."""
+    the paper's box, a 14 cm cube held by a person, instead of a hand; ``mass_spread``: the
+    simulated links' masses that much off the model at random, ``identify_s``: the seconds of
+    the identification before the calibration, ``[observer] identify_s``). The draw itself does
+    not depend on the last three: the same seed gives the same camera and pushes."""
     rng = np.random.default_rng(seed)
     base = ROBOTS[robot]
     target = np.array(base["target"])
@@ -106,10 +115,13 @@ def draw_scenario(
         "cameras": [{"name": "kinect", "eye": eye.round(3).tolist(), "target": base["target"]}],
         "task": dict(base["task"]),
         "observer": dict(base["observer"])
-        | ({} if force_prior is None else {"force_prior": force_prior}),
+        | ({} if force_prior is None else {"force_prior": force_prior})
+        | ({"identify_s": identify_s} if identify_s else {}),
         "controller": dict(base["controller"]),
         "pushers": [],
     }
+    if mass_spread:
+        sc["mass_spread"] = mass_spread
     # the link points where the arm starts: the pushers park 0.8 m back from them
     parsed = parse_scenario({k: v for k, v in sc.items() if k != "pushers"})
     model = RobotModel(load_description(robot))
@@ -224,10 +236,24 @@ def main() -> None:
         "--force-prior", choices=("none", "normal"), help="[observer] force_prior of every run"
     )
     ap.add_argument("--box", action="store_true", help="the strong push with the paper's box")
+    ap.add_argument(
+        "--mass-spread",
+        type=float,
+        default=0.0,
+        help="the simulated links' masses this much off the model at random (e.g. 0.05)",
+    )
+    ap.add_argument(
+        "--identify-s",
+        type=float,
+        default=0.0,
+        help="[observer] identify_s: seconds of identification before the calibration",
+    )
     args = ap.parse_args()
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.n):
-        sc = draw_scenario(args.robot, seed, args.force_prior, args.box)
+        sc = draw_scenario(
+            args.robot, seed, args.force_prior, args.box, args.mass_spread, args.identify_s
+        )
         folder = args.out / sc["name"]
         folder.mkdir(parents=True, exist_ok=True)
         text = to_toml(sc)
