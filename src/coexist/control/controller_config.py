@@ -52,8 +52,9 @@ class ControllerConfig:
             ``F`` -> command has a gain over 1 at the 100 Hz Nyquist frequency with ``K_a = 0.5``
             and the command reverses every 5 ms, by up to the velocity limit. 5 Hz (a 32 ms
             time constant, a virtual mass of ``1 / (2 pi 5 K_a) = 64 g`` on the admittance)
-            removes that on ``paper`` and under a 5 % mass error with an identified model,
-            where 10 Hz does not; docs/scenarios.md has the measurements.
+            removes that on ``paper`` (359 -> 0 reversing periods, ``control.chatter_ticks``)
+            and most of it under a 5 % mass error with an identified model (6862 -> 50; 10 Hz:
+            2749); docs/scenarios.md has the measurements.
         max_contact_speed: cap on ``||xc_dot||`` of the admittance [m/s] (not in the paper: with
             ``K_a = 0.5`` a 25 N push asks 12.5 m/s; the cap keeps the retreat smooth, direction
             unchanged). ``math.inf`` disables it.
