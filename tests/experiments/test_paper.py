@@ -98,37 +98,32 @@ def test_localization_meets_the_bars(paper):
     assert m["localization.link_accuracy"] >= 0.95
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="issue 6's force bar (median <= 10 %) is not met: 13.1 % on seed 0 (seeds 1-4: "
-    "13.7, 15.0, 16.0, 16.3 %); the touches of link 3, 22-27 % off in every run (its J_c has "
-    "rank 2), outweigh the box on link 5 (3 %) since the force filter stopped the command's "
-    "100 Hz cycle, which had bounced the hand off link 3 (see test_force_per_link)",
-)
 def test_force_meets_the_bar(paper):
-    # before ControllerConfig.force_filter_hz (5 Hz), a narrow pass: 9.2 % (seeds 1-4: 9.3,
-    # 10.2, 12.4, 9.9 %), the force from a second observer of K_I = 100 1/s at the point
-    # found with the detection's residual ([observer] force_gain); from the detection's
-    # residual (K_I = 50), with the joint-limit guard of before, 13.1 % (14.9, 12.2, 13.7,
-    # 11.6 %). The median lies between the box's ticks on link 5 (about 3 %) and the touches
-    # of link 3 (20-27 %: its J_c has rank 2, the shoulder's three axes meeting in one point),
-    # so it moves with the share of each (docs/scenarios.md, [observer])
+    # measured 8.0 % (seeds 1-4: 8.0, 6.9, 8.0, 8.6 %), with the part of the force eq. 5
+    # cannot observe filled in from the refined point's surface normal where the camera saw
+    # the touch ([observer] force_prior = "normal", force_prior_gap = 0.03 m); eq. 5 alone at
+    # the same points 13.0 % (force.rel_error_eq5_median), and in a run without the prior
+    # 13.1 % (seeds 1-4: 13.7, 15.0, 16.0, 16.3 %). The median lies between the box's ticks on
+    # link 5 (about 3 %) and the touches of link 3 (19 % with the prior, 26-27 % without: its
+    # J_c has rank 2, the shoulder's three axes meeting in one point), so it moves with the
+    # share of each (docs/scenarios.md, [observer]). Before the controller's force filter,
+    # without the prior: 9.2 %, the chattering arm having bounced the push on link 3
     _, m, _ = paper
     assert m["force.rel_error_median"] <= 0.10
 
 
 def test_force_per_link(paper):
-    # the run's median mixes its contacts by their ticks; per touched link (seed 0, measured
-    # with the force filter): link 3 26.4 %, link 5 2.9 %, link 6 3.9 % (seeds 1-4: link 3
-    # 26.6-27.1 %, link 5 2.8-3.4 %, link 6 4.1-5.8 %); without the filter, link 3 22.8 %,
-    # link 5 2.8 %, link 6 5.2 % on seed 0, over fewer link-3 ticks: the chattering arm
-    # bounced the light push on link 3 to a median 6.8 N, against 11.9 N now
+    # the run's median mixes its contacts by their ticks; per touched link (seed 0): link 3
+    # 19.0 %, link 5 2.9 %, link 6 3.7 % (seeds 1-4: link 3 16.9-21.1 %, links 5-6 2.9-5.1 %);
+    # without the force prior link 3 26.4 % (26.6-27.1 %), links 5-6 the same
     _, m, _ = paper
     by_link = m["force.rel_error_median_by_link"]
     assert by_link["link5"] <= 0.10 and by_link["link6"] <= 0.10, by_link
-    # link 3: the part eq. 5 cannot observe is missing, the observable part is right
-    assert 0.15 < by_link["link3"] < 0.35, by_link
+    # link 3: the part eq. 5 cannot observe is filled in only where the camera saw the touch
+    assert 0.10 < by_link["link3"] < 0.30, by_link
     assert m["force.rel_error_observable_median"] <= 0.10
+    # the prior helps: eq. 5 alone at the same points errs more
+    assert m["force.rel_error_median"] < m["force.rel_error_eq5_median"] - 0.02
 
 
 def test_the_command_does_not_chatter(paper):

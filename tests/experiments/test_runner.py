@@ -174,9 +174,15 @@ def test_force_at_the_true_contact(relax_run):
     assert _observable_error(log, model, on3) < 0.15
     assert m["force.rel_error_true_point_median"] > 0.05  # what the line of action hides
     assert m["force.full_rank_fraction"] == 0.0  # every touch of this run is on link 3
-    # no force prior by default: the estimate is eq. 5's
-    np.testing.assert_array_equal(log["force_est"], log["force_est_eq5"])
-    assert m["force.rel_error_eq5_median"] == m["force.rel_error_median"]
+    # the force prior by default: the part eq. 5 cannot see is filled in from the surface
+    # normal where the camera saw the touch (97 % of these ticks), and eq. 5's estimate is
+    # kept elsewhere. Not a gain in this run: 13.9 % against eq. 5's 9.9 % at the same points
+    # (the point right to 0.8 cm), the push's force being further from the normal than eq. 5's
+    # minimum-norm force is from the truth; over the 33 runs measured the prior gains
+    # (docs/scenarios.md, [observer] force_prior)
+    completed = np.any(log["force_est"] != log["force_est_eq5"], axis=1)
+    assert 0.5 < completed[on3].mean() <= 1.0, completed[on3].mean()
+    assert m["force.rel_error_eq5_median"] < 0.12 and m["force.rel_error_median"] < 0.17
     assert m["force.rel_error_full_rank_median"] is None
     # no force_gain by default: the force comes from the detection's residual
     np.testing.assert_array_equal(log["r_force"], log["r"])
@@ -195,10 +201,10 @@ def test_force_gain_estimates_eq5_from_a_faster_residual():
     on = log["detected"] & (log["link_est"] != "")
     assert on.sum() > 100
     assert np.abs(log["r_force"][on] - log["r"][on]).max() > 0.05
-    for k in np.flatnonzero(on)[::7]:
+    for k in np.flatnonzero(on)[::7]:  # eq. 5's force, before the force prior
         J = model.contact_jacobian(log["q"][k], str(log["link_est"][k]), log["point_est"][k])
         f = estimate_force(J, log["r_force"][k], atol=FORCE_LEVER_TOL_M).force
-        np.testing.assert_allclose(log["force_est"][k], f, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(log["force_est_eq5"][k], f, rtol=0, atol=1e-9)
     # both residuals against the true external torque J^T F along the same run: the faster
     # one follows the touch's onset closer (its lag is 10 ms, not 20) and is noisier where the
     # push is steady and before it. Measured: onset 0.30 / 0.41 Nm, steady 0.20 / 0.16 Nm,
@@ -221,7 +227,8 @@ def test_force_gain_estimates_eq5_from_a_faster_residual():
 def test_strong_push_aborts_and_resumes():
     # on link 4 (J_c of full rank). The same push on link 3 at this posture relaxes only: its
     # true force stays at 18-20 N (p95) while the relax term yields, and its peak of 32 N reads
-    # as 24 N (eq. 5 cannot see the part along the line through the shoulder). Before the
+    # as 24 N (eq. 5 cannot see the part along the line through the shoulder; 23 N with the
+    # force prior, the peak coming where the camera did not see the touch). Before the
     # controller's force filter (force_filter_hz) the command's 100 Hz cycle shook the hand
     # into 43 N spikes, read as 32 N, which aborted
     sc = _scenario([_push("link4", 2.5, 4.5, 35.0)], 9.0)
@@ -541,12 +548,13 @@ def test_an_abort_shoved_into_the_joint_guards_returns_and_resumes():
     assert e[(t > 12.0) & (t < 13.5)].max() > 0.5
     assert e[(t > back[0] - 0.1) & (t < back[0])].max() < 0.01
     # with the force filter (ControllerConfig.force_filter_hz) the resumed arm's link 6 meets
-    # the first hand, parked at (0.08, 0.70, 0.58) m, 0.14 s after the return (before it, the
-    # arm came back 40 ms sooner, passed, and tracked its task within 1 mm): a real contact
-    # the camera cannot see, so a safe stop that holds while the hand rests there, as designed
+    # the first hand, parked at (0.08, 0.70, 0.58) m, 0.14-0.18 s after the return (before it,
+    # the arm came back 40 ms sooner, passed, and tracked its task within 1 mm): a real contact
+    # the camera does not see at first, so a safe stop that holds while the hand rests there,
+    # then an abort once a contact point comes (with the force prior: at 24.2 s), as designed
     later = [s for s in states if s["t"] > back[0]]
     for s in later:
-        assert s["state"] == "safe_stop", states
+        assert s["state"] in ("safe_stop", "abort"), states
         near = (t > s["t"] - 0.1) & (t <= s["t"])
         assert np.linalg.norm(log["force_true"][near], axis=1).max() > 0.5, s  # not a false alarm
     if not later:
@@ -574,3 +582,20 @@ def test_a_relax_push_near_the_shoulder_keeps_the_panda_on_its_task():
     assert [s["state"] for s in m["states"]][:3] == ["idle", "relax", "idle"]
     assert m["task.error_m_max_relax"] <= 1e-3  # the bar: 5 mm
     assert m["detection.false_alarms"] == 0
+
+
+def test_the_normal_prior_waits_for_the_camera_to_see_the_touch():
+    from types import SimpleNamespace
+
+    from coexist.experiments.runner import camera_saw_touch
+
+    point = np.array([0.3, 0.0, 0.5])
+    cands = [point + [0.0, 0.02, 0.0], point + [0.0, 0.0, 0.10]]
+    seen = [SimpleNamespace(distance=0.005), SimpleNamespace(distance=0.0)]
+    assert camera_saw_touch(point, cands, seen, 0.03)  # 2 cm from a candidate the hand reached
+    assert not camera_saw_touch(point, cands, seen, 0.015)  # the near one is 2 cm away
+    # the camera's nearest obstacle 8 cm off the arm at the near candidate: a hidden touch
+    far = [SimpleNamespace(distance=0.08), SimpleNamespace(distance=0.0)]
+    assert not camera_saw_touch(point, cands, far, 0.03)
+    assert camera_saw_touch(point, cands, far, 0.0)  # 0: the prior everywhere
+    assert not camera_saw_touch(point, [], [], 0.03)

@@ -169,6 +169,7 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
             {"observer": {"force_prior": "cone"}},
             r"observer.force_prior: 'cone' unknown; choose from none, normal",
         ),
+        ({"observer": {"force_prior_gap": -0.01}}, r"observer.force_prior_gap: must be a finite"),
         ({"observer": {"identify_s": 1.0}}, r"observer.identify_s: must be 0 \(off\) or"),
         ({"observer": {"identify_s": -2.0}}, r"observer.identify_s: must be 0 \(off\) or a finite"),
         ({"observer": {"identify_amplitude": 2.0}}, r"observer.identify_amplitude: must be in"),

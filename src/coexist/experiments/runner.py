@@ -107,6 +107,20 @@ def _candidate_distances(
     return d, dd
 
 
+def camera_saw_touch(
+    point: np.ndarray, candidates: list[np.ndarray], points: Any, gap: float
+) -> bool:
+    """Whether one camera candidate (its position now (3,) [m] and its ``ContactPoint``) lies
+    within ``gap`` [m] of ``point`` and had the obstacle within ``gap`` of the arm there
+    (depth-space distance): the camera saw the touch at the point. ``gap`` 0: always True."""
+    if gap <= 0.0:
+        return True
+    return any(
+        p.distance <= gap and norm(point - x) <= gap
+        for p, x in zip(points, candidates, strict=True)
+    )
+
+
 def camera_prior_costs(
     distances: Sequence[float] | np.ndarray,
     direct_distances: Sequence[float] | np.ndarray,
@@ -902,8 +916,12 @@ def _run_scenario(
                     est = estimate_force(
                         model.contact_jacobian(s.q, c_link, c_pos), r_force, atol=FORCE_LEVER_TOL_M
                     )
-                if complete and normal is not None:  # the part eq. 5 cannot see, from the
-                    force_eq5 = est.force  # surface normal
+                if (
+                    complete
+                    and normal is not None
+                    and camera_saw_touch(c_pos, now, last_points, sc.observer.force_prior_gap)
+                ):  # the part eq. 5 cannot see, from the surface normal
+                    force_eq5 = est.force
                     est = complete_along_normal(est, normal)
                 force = est.force
                 basis[:, : est.rank] = est.observable

@@ -189,8 +189,12 @@ class ObserverConfig:
     floor: float = 0.1  # [Nm]
     # beyond the paper: the force's part eq. 5 cannot observe, from the refined contact point's
     # surface normal ("normal", coexist.observer.complete_along_normal), or left zero ("none":
-    # eq. 5; docs/scenarios.md has the measurements behind this default)
-    force_prior: str = "none"
+    # eq. 5, the paper's); docs/scenarios.md has the measurements behind this default
+    force_prior: str = "normal"
+    # with force_prior "normal": fill in only where the camera saw the touch, a candidate
+    # within force_prior_gap [m] of the refined point whose depth-space distance is within it
+    # too (0: everywhere); a normal at a point the camera did not see is a guess
+    force_prior_gap: float = 0.03
     # beyond the paper: before the calibration, move the arm contact-free through an
     # excitation about the start posture for identify_s [s] (0: off) and fit the observer's
     # model to it (coexist.robot.identification: inertial parameters towards the model's,
@@ -437,6 +441,12 @@ def _validate(sc: Scenario) -> None:
         raise ConfigError(
             f"observer.force_prior: {sc.observer.force_prior!r} unknown; choose from "
             f"{', '.join(FORCE_PRIORS)}"
+        )
+    gap = sc.observer.force_prior_gap
+    if not (math.isfinite(gap) and gap >= 0):
+        raise ConfigError(
+            f"observer.force_prior_gap: must be a finite length >= 0 [m] (0: the prior "
+            f"everywhere), got {gap}"
         )
     if not sc.localization.rate_hz > 0:
         raise ConfigError("localization.rate_hz: must be > 0")
