@@ -423,3 +423,27 @@ def test_the_force_filter_damps_a_force_that_reverses_every_period(lwr):
     for bad in (-1.0, math.inf, math.nan):
         with pytest.raises(ConfigError, match="force_filter_hz"):
             ControllerConfig(force_filter_hz=bad)
+
+
+def test_the_motion_answers_its_own_force_and_the_states_the_whole_one(lwr):
+    # ContactInput.motion_force: the relax term and the admittance answer it, the thresholds
+    # see force. A push reported as 30 N (eq. 5's 20 N plus 10 N a prior filled in) aborts
+    # and moves as a 20 N push that the states see as over 25 N
+    _, q0 = _controller(lwr)
+    point = (
+        lwr.link_pose(q0, "link4")[:3, :3] @ [0.06, 0.0, 0.1] + lwr.link_pose(q0, "link4")[:3, 3]
+    )
+    cfg = ControllerConfig(max_contact_speed=math.inf, k_a=0.004)
+    a, b = ContactController(lwr, Hexagon(), cfg), ContactController(lwr, Hexagon(), cfg)
+    eq5, whole = np.array([0.0, 20.0, 0.0]), np.array([0.0, 20.0, 22.4])  # |whole| 30 N
+    for k in range(60):
+        t = 0.005 * k
+        oa = a.step(t, q0, ContactInput(whole, "link4", point, True, t, motion_force=eq5))
+        ob = b.step(t, q0, ContactInput(np.array([0.0, 26.0, 0.0]), "link4", point, True, t))
+        assert oa.state is ob.state is ControlState.ABORT
+        if k == 0:
+            continue
+        # b answers 26 N, a 20 N along the same direction: the commands scale alike
+        np.testing.assert_allclose(oa.dq * 26.0, ob.dq * 20.0, atol=1e-6)
+    with pytest.raises(InputError, match="motion_force"):
+        a.step(0.5, q0, ContactInput(whole, "link4", point, True, 0.5, np.full(3, np.nan)))

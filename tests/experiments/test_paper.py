@@ -99,22 +99,22 @@ def test_localization_meets_the_bars(paper):
 
 
 def test_force_meets_the_bar(paper):
-    # measured 8.0 % (seeds 1-4: 8.0, 6.9, 8.0, 8.6 %), with the part of the force eq. 5
+    # measured 8.0 % (seeds 1-4: 7.3, 9.4, 9.4, 8.2 %), with the part of the force eq. 5
     # cannot observe filled in from the refined point's surface normal where the camera saw
-    # the touch ([observer] force_prior = "normal", force_prior_gap = 0.03 m); eq. 5 alone at
-    # the same points 13.0 % (force.rel_error_eq5_median), and in a run without the prior
-    # 13.1 % (seeds 1-4: 13.7, 15.0, 16.0, 16.3 %). The median lies between the box's ticks on
-    # link 5 (about 3 %) and the touches of link 3 (19 % with the prior, 26-27 % without: its
-    # J_c has rank 2, the shoulder's three axes meeting in one point), so it moves with the
-    # share of each (docs/scenarios.md, [observer]). Before the controller's force filter,
-    # without the prior: 9.2 %, the chattering arm having bounced the push on link 3
+    # the touch ([observer] force_prior = "normal", force_prior_gap = 0.03 m), for the
+    # thresholds and the metrics; the arm's motion answers eq. 5's part. Eq. 5 alone at the
+    # same points 13.1 % (13.7-16.3 %). The median lies between the box's ticks on link 5
+    # (about 3 %) and the touches of link 3 (18-21 % with the prior, 26-27 % without: its J_c
+    # has rank 2, the shoulder's three axes meeting in one point), so it moves with the share
+    # of each (docs/scenarios.md, [observer]). Before the controller's force filter, without
+    # the prior: 9.2 %, the chattering arm having bounced the push on link 3
     _, m, _ = paper
     assert m["force.rel_error_median"] <= 0.10
 
 
 def test_force_per_link(paper):
     # the run's median mixes its contacts by their ticks; per touched link (seed 0): link 3
-    # 19.0 %, link 5 2.9 %, link 6 3.7 % (seeds 1-4: link 3 16.9-21.1 %, links 5-6 2.9-5.1 %);
+    # 18.7 %, link 5 2.9 %, link 6 3.9 % (seeds 1-4: link 3 17.6-20.9 %, links 5-6 2.8-5.8 %);
     # without the force prior link 3 26.4 % (26.6-27.1 %), links 5-6 the same
     _, m, _ = paper
     by_link = m["force.rel_error_median_by_link"]

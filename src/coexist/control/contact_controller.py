@@ -125,6 +125,9 @@ class ContactInput(NamedTuple):
         point: (3,) contact point in the world frame [m] (None when vision has no point).
         detected: the residual detector's flag (eq. 4).
         t_point: time stamp of ``point`` [s] (None: taken as the current time).
+        motion_force: (3,) the force the relax term and the admittance answer [N], when it
+            differs from ``force`` (e.g. eq. 5's observable part, while ``force``, which the
+            thresholds see, also holds what a prior filled in); None: ``force``.
     """
 
     force: np.ndarray
@@ -132,6 +135,7 @@ class ContactInput(NamedTuple):
     point: np.ndarray | None = None
     detected: bool = True
     t_point: float | None = None
+    motion_force: np.ndarray | None = None
 
 
 class ControlOutput(NamedTuple):
@@ -457,12 +461,14 @@ class ContactController:
         x[:] = data.oMf[self._ee].translation
 
         # contact input
-        f = self._zero3
+        f = fm = self._zero3
         f_norm = 0.0
         detected = False
         if contact is not None:
-            f = _vec3("force", contact.force)
+            f = fm = _vec3("force", contact.force)
             f_norm = norm(f)
+            if contact.motion_force is not None:
+                fm = _vec3("motion_force", contact.motion_force)
             detected = bool(contact.detected)
             if contact.point is not None:
                 if contact.link is None:
@@ -482,11 +488,11 @@ class ContactController:
                     self._pt_fid, self._pt_time = fid, tp
         # the force the motion answers: low-passed (force_filter_hz), the states see F itself
         if cfg.force_filter_hz is None:
-            self._f_motion[:] = f
+            self._f_motion[:] = fm
         else:
             dt_f = cfg.control_period if self._t_f is None else t - self._t_f
             alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.force_filter_hz * dt_f)
-            np.subtract(f, self._f_motion, out=self._df)
+            np.subtract(fm, self._f_motion, out=self._df)
             self._df *= alpha
             self._f_motion += self._df
         self._t_f = t

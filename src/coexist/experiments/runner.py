@@ -931,6 +931,10 @@ def _run_scenario(
                 c_pos if d.detected else None,
                 d.detected,
                 point_t,
+                # the motion answers eq. 5's part: the prior's lies along a direction the
+                # contact point cannot move in (the range of J_c misses it), and would only
+                # shrink the capped admittance and raise the loop's gain where the model is off
+                force_eq5,
             )
             t0 = time.perf_counter()
             out = ctrl.step(s.t, s.q, cin)
