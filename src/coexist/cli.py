@@ -18,6 +18,7 @@ if TYPE_CHECKING:
     from coexist.depth.camera_pose_fit import PoseViews
     from coexist.depth.localizer import ContactPoint
     from coexist.logs import JointLog
+    from coexist.robot.identification import Identification
     from coexist.robot.model import RobotModel
 
 
@@ -39,14 +40,17 @@ def _robot(args: argparse.Namespace, **kwargs: object) -> RobotModel:
     return load_robot(args.robot, package_dirs=args.package_dir, **kwargs)
 
 
-def _identified(args: argparse.Namespace, robot: RobotModel) -> RobotModel:
+def _identified(
+    args: argparse.Namespace, robot: RobotModel
+) -> tuple[RobotModel, Identification | None]:
     """``robot`` with the inertial parameters and friction of ``--identified FILE`` (from
-    ``coexist identify``), or ``robot`` itself without it."""
+    ``coexist identify``), and that fit; ``robot`` itself and None without it."""
     if not getattr(args, "identified", None):
-        return robot
+        return robot, None
     from coexist.robot import Identification
 
-    return Identification.load(args.identified, robot).apply(robot)
+    ident = Identification.load(args.identified, robot)
+    return ident.apply(robot), ident
 
 
 def _write_json(path: str | None, payload: dict[str, object]) -> None:
@@ -59,13 +63,10 @@ def cmd_check_model(args: argparse.Namespace) -> int:
 
     robot = _robot(args, friction=None if args.no_friction else "default")
     log = _load_log(args, robot)
-    if args.identified:
+    robot, ident = _identified(args, robot)
+    if ident is not None:
         from dataclasses import replace
 
-        from coexist.robot import Identification
-
-        ident = Identification.load(args.identified, robot)
-        robot = ident.apply(robot)
         log = replace(log, tau=log.tau - ident.torque_offset)  # the fit's sensor bias
     res = check_model(robot, log, with_friction=not args.no_friction)
     print(
@@ -88,7 +89,7 @@ def cmd_calibrate(args: argparse.Namespace) -> int:
 
     robot = _robot(args)
     log = _load_log(args, robot)
-    robot = _identified(args, robot)
+    robot, _ = _identified(args, robot)
     th = calibrate(robot, log, gains=args.gain, margin=args.margin, floor=args.floor)
     print(
         f"{log.source}: {log.n_samples} contact-free samples, K_I = {args.gain} 1/s, "
@@ -150,7 +151,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
     robot = _robot(args)
     th = Thresholds.load(args.thresholds, n_joints=robot.n, robot=robot.name)
     log = _load_log(args, robot)
-    robot = _identified(args, robot)
+    robot, _ = _identified(args, robot)
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     t = log.t - log.t[0]

@@ -271,7 +271,6 @@ class ContactController:
         self._joint_return = False
         self._relax_low_since: float | None = None
         self._f_motion = np.zeros(3)  # the force the relax and abort motions use [N]
-        self._t_f: float | None = None
         self.q_cd: np.ndarray | None = None
         self._onset_fk = False
         self._anchor_fid = -1
@@ -450,6 +449,8 @@ class ContactController:
             self._t_base = t
             if self.q_d is None:
                 self.q_d = q.copy()
+        # the period since the last step [s] (the force filter's time step)
+        dt = cfg.control_period if self._t_prev is None else t - self._t_prev
         self._t_prev = t
 
         # kinematics: one pass for every Jacobian of this period
@@ -490,12 +491,10 @@ class ContactController:
         if cfg.force_filter_hz is None:
             self._f_motion[:] = fm
         else:
-            dt_f = cfg.control_period if self._t_f is None else t - self._t_f
-            alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.force_filter_hz * dt_f)
+            alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.force_filter_hz * dt)
             np.subtract(fm, self._f_motion, out=self._df)
             self._df *= alpha
             self._f_motion += self._df
-        self._t_f = t
         need = detected or f_norm > cfg.f_relax
         if need:
             if self._need_since is None:

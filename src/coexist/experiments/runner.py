@@ -46,7 +46,7 @@ from coexist.control.inverse_kinematics import position_ik
 from coexist.control.trajectory import Hexagon, PointToPoint, Trajectory, Waypoints
 from coexist.depth.camera import KINECT_V2, Camera, look_at
 from coexist.depth.frame import DepthFrame
-from coexist.depth.localizer import ContactLocalizer
+from coexist.depth.localizer import ContactLocalizer, ContactPoint
 from coexist.depth.sync import JointHistory
 from coexist.errors import CoexistError, ConfigError, InputError
 from coexist.experiments.contact_worker import ContactWorker
@@ -108,7 +108,7 @@ def _candidate_distances(
 
 
 def camera_saw_touch(
-    point: np.ndarray, candidates: list[np.ndarray], points: Any, gap: float
+    point: np.ndarray, candidates: Sequence[np.ndarray], points: Sequence[ContactPoint], gap: float
 ) -> bool:
     """Whether one camera candidate (its position now (3,) [m] and its ``ContactPoint``) lies
     within ``gap`` [m] of ``point`` and had the obstacle within ``gap`` of the arm there
