@@ -33,6 +33,12 @@ dq"):
    for one task: the end effector (in abort, the contact point) keeps its velocity while a
    joint sits at its guard, as long as the free joints can make it. Not in the paper;
    ``ControllerConfig.limit_redistribution`` turns it off.
+6. where the free joints cannot make it (the task velocity lost over 0.1 mm/s), the secondary
+   part is scaled down until they can (SNS's scaling of the secondary task, by bisection), and
+   dropped if even the task alone cannot be kept. A joint clipped at its guard leaves the
+   other joints' share of the self-motion moving the task; cancelling it may need more than
+   their velocity limits, and then the task was lost (a posture pulling joints 1 and 3 past
+   their guards: 12 mm, in a 130 ms cycle between that and the free motion).
 
 With ``max_acceleration`` (optional, not in the paper), no joint's command may change by more
 than ``a_max T_c`` from the previous command ``dq_prev`` in one period, with the same priority:
@@ -59,6 +65,9 @@ import numpy as np
 from coexist.control.damped_pseudoinverse import DampedPseudoinverse
 from coexist.errors import InputError
 from coexist.robot.model import RobotModel
+
+#: task velocity the redistribution may leave lost before the secondary part is scaled [m/s]
+_TASK_LOST_TOL = 1e-4
 
 
 def _scale_interval(c: np.ndarray, r: np.ndarray, m: np.ndarray) -> tuple[float, float]:
@@ -304,15 +313,57 @@ class JointLimiter:
             s_a = min(max(_scale_interval(self._zero, a, vhi)[1], 0.0), 1.0)
             np.multiply(a, s_a, out=out)
             self.scale_primary, self.scale_secondary = s_a, 0.0
-        else:
-            s_b = min(max(_scale_interval(a, b, vhi)[1], 0.0), 1.0)
-            np.multiply(b, s_b, out=out)
-            out += a
-            self.scale_secondary = s_b
+            self._clip(out, lo, hi, jacobian)
+            return
+        s_b = min(max(_scale_interval(a, b, vhi)[1], 0.0), 1.0)
+        self._secondary(a, b, s_b, lo, hi, out, jacobian)
+        if jacobian is None or s_b == 0.0 or self.task_velocity_lost <= _TASK_LOST_TOL:
+            return
+        # the free joints cannot give the task back what the clip took: the self-motion gives
+        # way to the task (SNS's scaling of the secondary part). A joint clipped at its guard
+        # leaves the other joints' share of the self-motion moving the task, which the
+        # redistribution must cancel; where that drives free joints to their velocity limits
+        # the task is lost (0.4-0.6 m/s at a posture pulling a joint past its guard) and the
+        # command cycled between that and the free motion. The largest scale (bisection to
+        # s_b / 32) at which the task is kept; with none, none (the task alone)
+        if self._secondary(a, b, 0.0, lo, hi, out, jacobian) > _TASK_LOST_TOL:
+            return
+        s_ok, s_bad = 0.0, s_b
+        for _ in range(5):
+            s = 0.5 * (s_ok + s_bad)
+            if self._secondary(a, b, s, lo, hi, out, jacobian) <= _TASK_LOST_TOL:
+                s_ok = s
+            else:
+                s_bad = s
+        self._secondary(a, b, s_ok, lo, hi, out, jacobian)
+
+    def _secondary(
+        self,
+        a: np.ndarray,
+        b: np.ndarray,
+        s: float,
+        lo: np.ndarray,
+        hi: np.ndarray,
+        out: np.ndarray,
+        jacobian: np.ndarray | None,
+    ) -> float:
+        """``out = a + s b``, clipped and redistributed; returns the task velocity lost [m/s]."""
+        np.multiply(b, s, out=out)
+        out += a
+        self.scale_secondary = s
+        self._clip(out, lo, hi, jacobian)
+        return self.task_velocity_lost
+
+    def _clip(
+        self, out: np.ndarray, lo: np.ndarray, hi: np.ndarray, jacobian: np.ndarray | None
+    ) -> None:
+        """Step 4's clip of ``out`` to ``[lo, hi]``, then step 5 (with ``jacobian``)."""
         target = self._target
         target[:] = out
         np.minimum(out, hi, out=out)
         np.maximum(out, lo, out=out)
+        self.redistributed = False
+        self.task_velocity_lost = 0.0
         if jacobian is not None:
             free = self._free
             np.equal(out, target, out=free)  # the joints the clip left alone
