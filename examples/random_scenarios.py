@@ -13,6 +13,8 @@ beside its outputs (``coexist run DIR/scenario.toml`` replays it).
     python examples/random_scenarios.py --n 12 --robot panda --out sweep_panda/
     python examples/random_scenarios.py --n 12 --box --out sweep_box/  # the box pushes hard
     python examples/random_scenarios.py --n 12 --mass-spread 0.05 --identify-s 20 --out sweep_mm/
+    python examples/random_scenarios.py --n 12 --mass-spread 0.05 --identify-s 20 \
+        --inertia-uncertainty 0.1 --out sweep_mm_iu/
 
 The results of seeds 0-11 (and what falls short of the bars) are in ``docs/scenarios.md``.
 """
@@ -92,13 +94,15 @@ def draw_scenario(
     box: bool = False,
     mass_spread: float = 0.0,
     identify_s: float = 0.0,
+    inertia_uncertainty: float = 0.0,
 ) -> dict[str, Any]:
     """The scenario of ``seed`` as the dictionary its TOML file holds (``force_prior``: the
     ``[observer] force_prior`` to set, None: the default; ``box``: the strong push made with
     the paper's box, a 14 cm cube held by a person, instead of a hand; ``mass_spread``: the
     simulated links' masses that much off the model at random, ``identify_s``: the seconds of
-    the identification before the calibration, ``[observer] identify_s``). The draw itself does
-    not depend on the last three: the same seed gives the same camera and pushes."""
+    the identification before the calibration, ``[observer] identify_s``;
+    ``inertia_uncertainty``: ``[observer] inertia_uncertainty``). The draw itself does not
+    depend on the last four: the same seed gives the same camera and pushes."""
     rng = np.random.default_rng(seed)
     base = ROBOTS[robot]
     target = np.array(base["target"])
@@ -116,7 +120,8 @@ def draw_scenario(
         "task": dict(base["task"]),
         "observer": dict(base["observer"])
         | ({} if force_prior is None else {"force_prior": force_prior})
-        | ({"identify_s": identify_s} if identify_s else {}),
+        | ({"identify_s": identify_s} if identify_s else {})
+        | ({"inertia_uncertainty": inertia_uncertainty} if inertia_uncertainty else {}),
         "controller": dict(base["controller"]),
         "pushers": [],
     }
@@ -248,11 +253,23 @@ def main() -> None:
         default=0.0,
         help="[observer] identify_s: seconds of identification before the calibration",
     )
+    ap.add_argument(
+        "--inertia-uncertainty",
+        type=float,
+        default=0.0,
+        help="[observer] inertia_uncertainty: the model's inertia error the thresholds allow for",
+    )
     args = ap.parse_args()
     rows = []
     for seed in range(args.first_seed, args.first_seed + args.n):
         sc = draw_scenario(
-            args.robot, seed, args.force_prior, args.box, args.mass_spread, args.identify_s
+            args.robot,
+            seed,
+            args.force_prior,
+            args.box,
+            args.mass_spread,
+            args.identify_s,
+            args.inertia_uncertainty,
         )
         folder = args.out / sc["name"]
         folder.mkdir(parents=True, exist_ok=True)

@@ -92,11 +92,12 @@ def test_random_scenarios_are_valid_scenario_files(tmp_path: Path) -> None:
         shapes = [p.shape for p in load_scenario(path).pushers]
         assert shapes == ["capsule", "box"]
         # a model mismatch and the identification change nothing of the draw
-        mm = mod.draw_scenario(robot, 1, mass_spread=0.05, identify_s=20.0)
+        mm = mod.draw_scenario(robot, 1, mass_spread=0.05, identify_s=20.0, inertia_uncertainty=0.1)
         path = tmp_path / f"{robot}_mm.toml"
         path.write_text(mod.to_toml(mm))
         sc_mm = load_scenario(path)
         assert sc_mm.mass_spread == 0.05 and sc_mm.observer.identify_s == 20.0
+        assert sc_mm.observer.inertia_uncertainty == 0.1
         plain = load_scenario(tmp_path / f"{robot}_1.toml")
         assert sc_mm.pushers == plain.pushers and sc_mm.cameras == plain.cameras
     # the strong push's time over f_abort counts its window only (from its start until half

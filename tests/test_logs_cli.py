@@ -291,3 +291,30 @@ def test_identify_then_check_calibrate_and_detect_with_the_fit(tmp_path, capsys)
     capsys.readouterr()
     assert main(["calibrate", m1, "--robot", "lwr4p", "--identified", str(tmp_path / "no")]) == 2
     assert "coexist identify" in capsys.readouterr().err
+
+
+def test_detect_with_an_inertia_uncertainty_on_the_real_lwr4p(tmp_path, capsys):
+    # thresholds at the default margin 1.5 with the fit (calibrated on m1) give 7 false events
+    # in the faster m3; the bound of an inertia error raises the onset thresholds only where
+    # the arm accelerates, and m3's excess comes with its speed (friction and Coriolis terms,
+    # left to the calibration): measured 7, 7, 6, 5 events at eps 0, 0.05, 0.1, 0.2, and none
+    # in m2 at any of them
+    m1, m3 = (str(real_path("lwr4plus_free_motion", f"{k}.npz")) for k in ("m1", "m3"))
+    fit, th = tmp_path / "fit.json", tmp_path / "th.json"
+    assert main(["identify", m1, "--robot", "lwr4p", "--json", str(fit)]) == 0
+    base = ["--robot", "lwr4p", "--identified", str(fit)]
+    assert main(["calibrate", m1, *base, "--json", str(th)]) == 0
+    counts = []
+    for eps in ("0", "0.2"):
+        ev = tmp_path / f"ev{eps}.json"
+        argv = ["detect", m3, *base, "--thresholds", str(th), "--json", str(ev)]
+        assert main([*argv, "--inertia-uncertainty", eps]) == 0
+        out = json.loads(ev.read_text())
+        assert out["inertia_uncertainty"] == float(eps)
+        counts.append(out["count"])
+    assert counts[0] == 7 and 0 < counts[1] < counts[0], counts
+    capsys.readouterr()
+    bad = ["detect", m3, *base, "--thresholds", str(th), "--inertia-uncertainty", "1.5"]
+    assert main(bad) == 2
+    err = capsys.readouterr().err
+    assert "inertia uncertainty must be a relative size in [0, 1)" in err and "Traceback" not in err

@@ -146,7 +146,13 @@ def cmd_identify(args: argparse.Namespace) -> int:
 
 
 def cmd_detect(args: argparse.Namespace) -> int:
-    from coexist.observer import CollisionDetector, MomentumObserver, Thresholds, detect_events
+    from coexist.observer import (
+        CollisionDetector,
+        InertiaErrorBound,
+        MomentumObserver,
+        Thresholds,
+        detect_events,
+    )
 
     robot = _robot(args)
     th = Thresholds.load(args.thresholds, n_joints=robot.n, robot=robot.name)
@@ -155,7 +161,11 @@ def cmd_detect(args: argparse.Namespace) -> int:
     obs = MomentumObserver(robot, th.gains, torque_offset=th.torque_offset)
     r = obs.run(log.t, log.q, log.dq, log.tau)
     t = log.t - log.t[0]
-    events = detect_events(t, r, CollisionDetector(th.r_low))
+    extra = None
+    if args.inertia_uncertainty:
+        bound = InertiaErrorBound(robot, args.inertia_uncertainty, th.gains)
+        extra = bound.run(log.t, log.q, log.dq)
+    events = detect_events(t, r, CollisionDetector(th.r_low), extra)
     print(f"{log.source}: {len(events)} contact event(s) in {t[-1]:.2f} s")
     for e in events:
         print(f"  {e.start:9.3f} s .. {e.end:9.3f} s")
@@ -165,6 +175,7 @@ def cmd_detect(args: argparse.Namespace) -> int:
             "log": log.source,
             "robot": robot.name,
             "thresholds": str(args.thresholds),
+            "inertia_uncertainty": args.inertia_uncertainty,
             "count": len(events),
             "time_origin_s": float(log.t[0]),
             "events": [{"start": e.start, "end": e.end} for e in events],
@@ -567,6 +578,14 @@ def build_parser() -> argparse.ArgumentParser:
             c.add_argument("--floor", type=float, default=0.05, help="added to thresholds [Nm]")
         else:
             c.add_argument("--thresholds", required=True, help="JSON file from calibrate")
+            c.add_argument(
+                "--inertia-uncertainty",
+                type=float,
+                default=0.0,
+                metavar="EPS",
+                help="raise the thresholds by what an inertia error of relative size EPS "
+                "explains while the arm accelerates (0.1: known to 10 %%; 0: off)",
+            )
         _identified_argument(c)
         c.set_defaults(fn=fn)
 

@@ -174,6 +174,8 @@ PUSH = {"link": "link3", "start": 0.5, "contact": 1.0, "release": 2.0}
         ({"observer": {"identify_s": -2.0}}, r"observer.identify_s: must be 0 \(off\) or a finite"),
         ({"observer": {"identify_amplitude": 2.0}}, r"observer.identify_amplitude: must be in"),
         ({"observer": {"identify_prior": 0.0}}, r"observer.identify_prior: must be a relative"),
+        ({"observer": {"inertia_uncertainty": 1.0}}, r"observer.inertia_uncertainty: must be"),
+        ({"observer": {"inertia_uncertainty": -0.1}}, r"observer.inertia_uncertainty: must be"),
     ],
 )
 def test_bad_scenarios_name_the_key(data, message):

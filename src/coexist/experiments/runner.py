@@ -55,6 +55,7 @@ from coexist.logs import differentiate
 from coexist.observer import (
     CollisionDetector,
     ContactRefiner,
+    InertiaErrorBound,
     LinkSwitchTest,
     MomentumObserver,
     Refinement,
@@ -775,6 +776,13 @@ def _run_scenario(
         )
         obs_force = _force_observer(sc, obs_model, offset)
         det = CollisionDetector(thresholds)
+        # the thresholds grow by what the model's inertia error can explain (0: the paper's)
+        bound = (
+            InertiaErrorBound(obs_model, sc.observer.inertia_uncertainty, sc.observer.gain)
+            if sc.observer.inertia_uncertainty > 0
+            else None
+        )
+        no_extra = np.zeros(model.n)
         ctrl = _controller(sc, model, traj)
         nz = _joint_noise(sc).sampler(model.n, sc.seed)
         loc_period = 1.0 / lc.rate_hz
@@ -814,7 +822,7 @@ def _run_scenario(
             for filtered in vision.poll(s.t, world.data, s.q):
                 worker.hand_over(filtered)
             r = obs.step(s.q, s.dq, s.tau, dt)
-            d = det.step(r, dt)
+            d = det.step(r, dt, None if bound is None else bound.step(s.q, s.dq, dt))
             # the residual of the force estimate (observer.force_gain; else r itself)
             r_force = r if obs_force is None else obs_force.step(s.q, s.dq, s.tau, dt)
             if not d.detected:
@@ -984,6 +992,7 @@ def _run_scenario(
                 r_force=r_force.copy(),
                 cd=d.ratio,
                 detected=d.detected,
+                threshold_extra=no_extra if bound is None else bound.bound.copy(),
                 force_est=force,
                 force_est_eq5=force if force_eq5 is None else force_eq5,
                 force_true=f_true,

@@ -10,6 +10,7 @@ from coexist.observer.collision_detector import (
 from coexist.observer.contact_isolation import Isolation, isolate_contact
 from coexist.observer.contact_refiner import ContactRefiner, Refinement
 from coexist.observer.force_estimator import ForceEstimate, complete_along_normal, estimate_force
+from coexist.observer.inertia_error_bound import InertiaErrorBound
 from coexist.observer.link_switch_test import LinkSwitchTest
 from coexist.observer.momentum_observer import MomentumObserver
 
@@ -19,6 +20,7 @@ __all__ = [
     "Detection",
     "Event",
     "ForceEstimate",
+    "InertiaErrorBound",
     "Isolation",
     "LinkSwitchTest",
     "MomentumObserver",

@@ -47,21 +47,41 @@ class CollisionDetector:
         self.release_ratio = release_ratio
         self.release_time_s = release_time_s
         self._abs = np.empty_like(th)
+        self._den = np.empty_like(th)
         self.reset()
 
     def reset(self) -> None:
         self.detected = False
         self._below_s = 0.0
 
-    def step(self, r: np.ndarray, dt: float) -> Detection:
-        """Test residual ``r`` (n,) [Nm] after a sample of ``dt`` [s]."""
+    def step(self, r: np.ndarray, dt: float, extra: np.ndarray | None = None) -> Detection:
+        """Test residual ``r`` (n,) [Nm] after a sample of ``dt`` [s].
+
+        ``extra``: (n,) [Nm] >= 0 added to the thresholds for this sample while no contact is
+        detected (e.g. the :class:`~coexist.observer.inertia_error_bound.InertiaErrorBound`
+        of the model's inertia error): ``CD`` is then ``max_k |r_k| / (r_low,k + extra_k)``.
+        A detected contact ends against the thresholds alone: the arm yielding to it
+        accelerates, which would raise ``extra`` over the contact it yields to.
+        """
         r = np.asarray(r)
         if r.shape != self.thresholds.shape:
             raise InputError(f"residual must have shape {self.thresholds.shape}, got {r.shape}")
         if not (dt >= 0 and math.isfinite(dt)):  # the release dwell sums dt
             raise InputError(f"dt must be a finite time step >= 0 [s], got {dt}")
+        if extra is not None:
+            if not isinstance(extra, np.ndarray) or extra.shape != self.thresholds.shape:
+                raise InputError(
+                    f"extra must be a numpy array of shape {self.thresholds.shape} [Nm], got "
+                    f"{type(extra).__name__} of shape {np.shape(extra)}"
+                )
+            if not (extra >= 0).all():  # also refuses NaN
+                raise InputError(f"extra thresholds must be >= 0 [Nm], got {extra.tolist()}")
         np.abs(r, out=self._abs)
-        self._abs *= self._inv
+        if extra is None or self.detected:
+            self._abs *= self._inv
+        else:
+            np.add(self.thresholds, extra, out=self._den)
+            self._abs /= self._den
         j = int(np.argmax(self._abs))
         ratio = float(self._abs[j])
         if not np.isfinite(ratio):
@@ -85,14 +105,24 @@ class Event(NamedTuple):
     end: float
 
 
-def detect_events(t: np.ndarray, residuals: np.ndarray, detector: CollisionDetector) -> list[Event]:
-    """Contact intervals of a residual history (N, n) sampled at ``t`` (N,) [s]."""
+def detect_events(
+    t: np.ndarray,
+    residuals: np.ndarray,
+    detector: CollisionDetector,
+    extra: np.ndarray | None = None,
+) -> list[Event]:
+    """Contact intervals of a residual history (N, n) sampled at ``t`` (N,) [s] (``extra``:
+    (N, n) thresholds added per sample [Nm], see :meth:`CollisionDetector.step`)."""
+    if extra is not None and np.shape(extra) != np.shape(residuals):
+        raise InputError(
+            f"extra must have the residuals' shape {np.shape(residuals)}, got {np.shape(extra)}"
+        )
     detector.reset()
     events: list[Event] = []
     start: float | None = None
     for k in range(len(t)):
         dt = float(t[k] - t[k - 1]) if k else 0.0
-        det = detector.step(residuals[k], dt)
+        det = detector.step(residuals[k], dt, None if extra is None else extra[k])
         if det.onset:
             start = float(t[k])
         if start is not None and not det.detected:

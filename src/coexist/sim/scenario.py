@@ -204,6 +204,10 @@ class ObserverConfig:
     identify_s: float = 0.0
     identify_amplitude: float = 0.3
     identify_prior: float = 0.1
+    # beyond the paper: the relative size of the observer model's inertia error (0: the
+    # paper's fixed thresholds); the detector's thresholds grow by the residual that error can
+    # explain while the arm accelerates (coexist.observer.InertiaErrorBound)
+    inertia_uncertainty: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -427,6 +431,11 @@ def _validate(sc: Scenario) -> None:
     if not (math.isfinite(ob.identify_prior) and ob.identify_prior > 0):
         raise ConfigError(
             f"observer.identify_prior: must be a relative error > 0 [-], got {ob.identify_prior}"
+        )
+    if not 0 <= ob.inertia_uncertainty < 1:
+        raise ConfigError(
+            f"observer.inertia_uncertainty: must be a relative size in [0, 1) (0.05: the "
+            f"observer's inertia known to 5 %; 0: off), got {ob.inertia_uncertainty}"
         )
     for key, unit in (("q_std", "rad"), ("dq_std", "rad/s"), ("tau_std", "Nm")):
         if not getattr(sc.noise, key) >= 0:
