@@ -12,7 +12,12 @@ from coexist.robot.model import RobotModel
 
 @register("observer")
 def bench_observer() -> list[Figure]:
-    from coexist.observer import CollisionDetector, MomentumObserver, estimate_force
+    from coexist.observer import (
+        CollisionDetector,
+        InertiaErrorBound,
+        MomentumObserver,
+        estimate_force,
+    )
     from coexist.robot import load_robot
 
     robot = load_robot("lwr4p")
@@ -38,6 +43,12 @@ def bench_observer() -> list[Figure]:
         q, dq, tau = states[next(it) % 64]
         obs.step(q, dq, tau, 0.005)
 
+    bound = InertiaErrorBound(robot, 0.1)
+
+    def bound_only() -> None:
+        q, dq, _ = states[next(it) % 64]
+        bound.step(q, dq, 0.005)
+
     return [
         Figure(
             "observer.step_us",
@@ -48,6 +59,13 @@ def bench_observer() -> list[Figure]:
             note="residual + detection + contact Jacobian + force estimate, 7 joints",
         ),
         Figure("observer.residual_only_us", "us", time_call(observer_only)),
+        Figure(
+            "observer.inertia_bound_us",
+            "us",
+            time_call(bound_only),
+            reference="observer.residual_only_us",
+            note="InertiaErrorBound.step ([observer] inertia_uncertainty > 0), 7 joints",
+        ),
         *_refine_figures(robot, rng),
     ]
 
