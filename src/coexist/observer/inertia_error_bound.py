@@ -29,6 +29,7 @@ import math
 import numpy as np
 
 from coexist.errors import InputError
+from coexist.observer._lowpass import ExactLowPass
 from coexist.robot.model import RobotModel
 
 
@@ -63,7 +64,7 @@ class InertiaErrorBound:
         self._dq_prev = np.zeros(n)
         self._ddq = np.empty(n)
         self._x = np.empty(n)
-        self._dt_cache = (-1.0, np.ones(n))
+        self._filter = ExactLowPass(K)
         self._started = False
 
     def reset(self) -> None:
@@ -100,14 +101,7 @@ class InertiaErrorBound:
         x = self._x
         np.matmul(M, ddq, out=x)
         x *= self.uncertainty / dt
-        cached_dt, a = self._dt_cache
-        if dt != cached_dt:
-            a = np.exp(-self.gains * dt)
-            self._dt_cache = (dt, a)
-        # b = a b + (1 - a) x, the observer's own filter
-        x -= self.bound
-        x *= 1.0 - a
-        self.bound += x
+        self._filter.step(self.bound, x, dt)  # b = a b + (1 - a) x, the observer's own filter
         self._dq_prev[:] = dq
         return self.bound
 

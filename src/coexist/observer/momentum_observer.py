@@ -27,6 +27,7 @@ import math
 import numpy as np
 
 from coexist.errors import InputError
+from coexist.observer._lowpass import ExactLowPass
 from coexist.robot.model import RobotModel
 
 
@@ -78,7 +79,7 @@ class MomentumObserver:
         self._tau_k = np.zeros(n)
         self._tau_prev = np.zeros(n)
         self._started = False
-        self._dt_cache = (-1.0, np.ones(n))
+        self._filter = ExactLowPass(self.gains)
 
     def reset(self) -> None:
         """Forget the past: the next step sets ``p(0)`` and ``r = 0``."""
@@ -131,14 +132,7 @@ class MomentumObserver:
         if self.torque_sampling == "mean":
             # the torque part of beta is the interval mean, not a trapezoid of two samples
             tau_c -= 0.5 * (self._tau_k - self._tau_prev)
-        cached_dt, a = self._dt_cache
-        if dt != cached_dt:
-            a = np.exp(-self.gains * dt)
-            self._dt_cache = (dt, a)
-        # r = a r + (1 - a) tau_c
-        tau_c -= self.r
-        tau_c *= 1.0 - a
-        self.r += tau_c
+        self._filter.step(self.r, tau_c, dt)  # r = a r + (1 - a) tau_c
         self._p_prev[:] = self._p
         self._beta_prev[:] = self._beta
         return self.r
