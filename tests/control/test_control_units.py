@@ -482,3 +482,49 @@ def test_the_motion_answers_its_own_force_and_the_states_the_whole_one(lwr):
         np.testing.assert_allclose(oa.dq * 26.0, ob.dq * 20.0, atol=1e-6)
     with pytest.raises(InputError, match="motion_force"):
         a.step(0.5, q0, ContactInput(whole, "link4", point, True, 0.5, np.full(3, np.nan)))
+
+
+def test_a_return_in_the_other_elbow_branch_goes_back_in_joint_space(lwr):
+    # an abort at the elbow (link 4's origin, which joints 4-7 do not move), released with the
+    # arm back at x_c,d but the elbow bent the other way (q4 -1.4 -> +1.4 rad: the box of
+    # `paper` can fold a yielding arm so). The task's motion cannot lead that posture back to
+    # q_c,d, so the arm goes back in joint space and resumes there; a flange turned 0.8 rad
+    # off (over RETURN_POSTURE_RAD, but the null space turns it back) resumes at once
+    from coexist.control.contact_controller import RETURN_SPEED, RETURN_TOL_RAD
+
+    q_cd = np.array([-1.5, 0.6, -0.3, -1.4, 0.1, 0.9, 0.0])
+    x = lwr.ee_position(q_cd)
+    elbow = lwr.link_pose(q_cd, "link4")[:3, 3]
+    push = ContactInput(np.array([0.0, 0.0, 30.0]), "link4", elbow, True, 0.0)
+    elbow_flip, flange_turn = np.zeros(7), np.zeros(7)
+    elbow_flip[3], flange_turn[6] = 2.8, 0.8  # [rad]
+    for offset, joint_space in ((elbow_flip, True), (flange_turn, False)):
+        ctl = ContactController(lwr, PointToPoint(x, x + 1e-9, 1.0), ControllerConfig())
+        assert ctl.step(0.0, q_cd, push).state is ControlState.ABORT
+        q = q_cd + offset
+        assert np.linalg.norm(lwr.link_pose(q, "link4")[:3, 3] - elbow) < 1e-9
+        resumed = None
+        for k in range(1, 4000):  # 20 s
+            out = ctl.step(k * 0.005, q, ContactInput(np.zeros(3), None, None, False))
+            if out.state is ControlState.IDLE:
+                resumed = k * 0.005
+                break
+            q = q + out.dq * 0.005
+        assert resumed is not None
+        print(f"resumed after {resumed:.2f} s, joint-space return: {joint_space}")
+        assert ctl.posture_returns == int(joint_space)
+        if joint_space:  # back at q_c,d, at the return's speed
+            assert np.max(np.abs(q - q_cd)) <= RETURN_TOL_RAD + 1e-9
+            assert resumed >= 2.8 / RETURN_SPEED  # measured 13.6 s
+        else:
+            assert resumed < 1.0  # measured 0.6 s
+    # the paper's link-3 abort (seed 0, 30.5 s): joint 1 turned 2.1 rad about the base, which
+    # the task's motion brings back, so no joint-space return
+    q_cd = np.array([0.1954, 0.3659, -0.4963, -1.3519, 0.0148, 0.8901, -0.0002])
+    q = np.array([-2.0934, -0.5185, -0.0753, -1.3606, 0.0146, 0.8908, 0.0])
+    ctl = ContactController(lwr, PointToPoint(x, x + 1e-9, 1.0), ControllerConfig())
+    ctl.q_cd = q_cd
+    assert not ctl._posture_lost(q)
+    ctl._reset_return()
+    ctl.q_cd = np.array([-1.5, 0.6, -0.3, -1.4, 0.1, 0.9, 0.0])
+    assert ctl._posture_lost(ctl.q_cd + [0, 0, 0, 2.8, 0, 0, 0])

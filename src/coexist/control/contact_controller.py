@@ -44,7 +44,10 @@ Transitions:
   ``RETURN_MIN_ERROR_M`` that does not shrink for ``RETURN_STALL_S`` (a shove drove joints into
   their guards, where the clipped motion may not reach ``x_c,d``) hands the return to joint
   space, ``dq = RETURN_GAIN (q_c,d - q)`` capped at ``RETURN_SPEED``, blended as eq. 14, and
-  the arm is back when every joint is within ``RETURN_TOL_RAD`` of ``q_c,d``. The task resumes
+  the arm is back when every joint is within ``RETURN_TOL_RAD`` of ``q_c,d``. So does a return
+  that reaches ``x_c,d`` in a posture over ``RETURN_POSTURE_RAD`` off ``q_c,d`` which a
+  kinematic flow of the task and its null space does not lead back (another elbow branch; see
+  ``RETURN_POSTURE_RAD``), and it is back at ``q_c,d`` only. The task resumes
   where it was abandoned: a minimum-jerk re-entry (peak ``resume_speed``) brings
   ``x_d`` from the current end-effector position back to ``x_d(tau_a)``, then the trajectory clock
   restarts at ``tau_a`` with its rate ramped 0 -> 1 over ``resume_ramp_time`` (continuous
@@ -105,6 +108,19 @@ RETURN_GAIN = 1.0  # joint-space return, dq = gain (q_c,d - q) [1/s] ...
 RETURN_SPEED = 0.25  # ... its fastest joint at most this fast [rad/s] (the residual thresholds
 # were calibrated on the task's motion: a faster return gave a false alarm on the Panda)
 RETURN_TOL_RAD = 0.01  # back at q_c,d: every joint within this [rad]
+# Back at x_c,d, the arm may hold another posture than q_c,d's. Where the task's own motion
+# and its null space lead back to it (a shoulder turned about the base by a push on link 3:
+# `paper`'s link-3 abort, joint 1 2.1 rad off), the task resumes as usual; where they cannot
+# (a box that pushed the elbow through straight: joint 4 from -1.45 to +1.47 rad, the two
+# elbow branches apart for the end effector's position), the arm resumed in the other branch
+# and its posture drifted towards the guards. A posture more than RETURN_POSTURE_RAD off is
+# tested by a kinematic flow of POSTURE_FLOW_S at POSTURE_FLOW_DT (the end effector to where
+# it was at q_c,d, the null space towards q_c,d, both at the guards); if it does not end within
+# POSTURE_FLOW_TOL_RAD of q_c,d, the arm goes back in joint space.
+RETURN_POSTURE_RAD = 0.5  # [rad]
+POSTURE_FLOW_S = 3.0  # [s] (150 steps: about 5 ms once, when such a return completes)
+POSTURE_FLOW_DT = 0.02  # [s]
+POSTURE_FLOW_TOL_RAD = 0.2  # [rad]
 
 
 class ControlState(StrEnum):
@@ -206,6 +222,8 @@ class ContactController:
         self.k_n = cfg.gain("k_n", n)
         self._f_release = cfg.release_force
         self.task_pinv = DampedPseudoinverse(3, n, cfg.task_sigma_threshold, cfg.task_damping_max)
+        # the same for the posture test's flow (its own: the task's reports its last values)
+        self._flow_pinv = DampedPseudoinverse(3, n, cfg.task_sigma_threshold, cfg.task_damping_max)
         self.contact_pinv = DampedPseudoinverse(
             3, n, cfg.contact_sigma_threshold, cfg.contact_damping_max
         )
@@ -269,6 +287,10 @@ class ContactController:
         self._stall_since: float | None = None
         self._stall_e2 = math.inf
         self._joint_return = False
+        self._posture_checked = False  # whether this return's posture was tested
+        self._posture_return = False  # whether the joint-space return is for the posture
+        #: aborts whose return went to joint space because the posture could not come back
+        self.posture_returns = 0
         self._relax_low_since: float | None = None
         self._f_motion = np.zeros(3)  # the force the relax and abort motions use [N]
         self.q_cd: np.ndarray | None = None
@@ -387,6 +409,7 @@ class ContactController:
     def _reset_return(self) -> None:
         """No stall counted, and the return by the admittance."""
         self._stall_since, self._stall_e2, self._joint_return = None, math.inf, False
+        self._posture_checked = self._posture_return = False
 
     def _check_return(self, t: float, f_norm: float, e2: float) -> None:
         """In ABORT: switch the return to joint space when, with no force left
@@ -408,6 +431,30 @@ class ContactController:
         elif t - self._stall_since >= RETURN_STALL_S - 1e-9:
             self._joint_return = True
             self._start_blend()  # from the admittance's last command (eq. 14)
+
+    def _posture_lost(self, q: np.ndarray) -> bool:
+        """Once per return: whether ``q`` [rad] is over ``RETURN_POSTURE_RAD`` from ``q_c,d``
+        on some joint and a kinematic flow from it does not come back (see
+        ``RETURN_POSTURE_RAD``). Allocates: it runs once, when a return completes."""
+        if self._joint_return or self._posture_checked or self.q_cd is None:
+            return False
+        self._posture_checked = True
+        q_cd = self.q_cd
+        if float(np.max(np.abs(q - q_cd))) <= RETURN_POSTURE_RAD:
+            return False
+        robot, lim = self.robot, self.limiter
+        x_goal = robot.ee_position(q_cd)
+        qs = q.copy()
+        for _ in range(int(round(POSTURE_FLOW_S / POSTURE_FLOW_DT))):
+            J = robot.ee_jacobian(qs)
+            Jp = self._flow_pinv.compute(J)  # the task's damped pseudoinverse
+            dq = Jp @ (self.k_p * (x_goal - robot.ee_position(qs)))
+            dq += (np.eye(robot.n) - Jp @ J) @ (self.k_0 * (q_cd - qs))
+            top = float(np.max(np.abs(dq / lim.v_max)))
+            if top > 1.0:
+                dq /= top
+            qs = np.clip(qs + dq * POSTURE_FLOW_DT, lim.q_lo, lim.q_hi)
+        return float(np.max(np.abs(qs - q_cd))) > POSTURE_FLOW_TOL_RAD
 
     def _enter_safe_stop(self) -> None:
         self._freeze()
@@ -553,9 +600,17 @@ class ContactController:
                 e2 = float(self._e_adm @ self._e_adm)
                 self._check_return(t, f_norm, e2)
                 back = e2 <= cfg.admittance_tolerance**2
-                if self._joint_return:  # x_c,d is x_c at q_c,d: back when q is
+                if self._joint_return:  # x_c,d is x_c at q_c,d: back when q is (and only
+                    # then where the return is for the posture: x_c may be at x_c,d already)
                     assert self.q_cd is not None
-                    back = back or float(np.max(np.abs(q - self.q_cd))) <= RETURN_TOL_RAD
+                    at_q_cd = float(np.max(np.abs(q - self.q_cd))) <= RETURN_TOL_RAD
+                    back = at_q_cd or (back and not self._posture_return)
+                if f_norm <= self._f_release and back and self._posture_lost(q):
+                    # back at x_c,d in a posture the task cannot lead back to q_c,d
+                    self._joint_return = self._posture_return = True
+                    self.posture_returns += 1
+                    self._start_blend()  # from the admittance's last command (eq. 14)
+                    back = False
                 if f_norm <= self._f_release and back:
                     if self._recovered_since is None:
                         self._recovered_since = t
