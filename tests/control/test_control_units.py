@@ -528,3 +528,35 @@ def test_a_return_in_the_other_elbow_branch_goes_back_in_joint_space(lwr):
     ctl._reset_return()
     ctl.q_cd = np.array([-1.5, 0.6, -0.3, -1.4, 0.1, 0.9, 0.0])
     assert ctl._posture_lost(ctl.q_cd + [0, 0, 0, 2.8, 0, 0, 0])
+
+
+def test_an_admittance_held_off_by_a_force_bias_returns_in_joint_space(lwr):
+    # after an abort the force estimate keeps a bias (a model mismatch: 0.15 N here), which
+    # holds the admittance where K_e e equals it, 4.3 cm from x_c,d, over admittance_tolerance
+    # for good. An error that stops shrinking counts as a stall from RETURN_MIN_ERROR_M (1 cm)
+    # on, so the arm goes back in joint space and resumes; with the 5 cm of before it stayed
+    # in abort (`paper` with mass_spread 0.05, the identification and inertia_uncertainty 0.1:
+    # from 48.8 s to the end of the run)
+    from coexist.control.contact_controller import RETURN_MIN_ERROR_M
+
+    q0 = np.array([0.2, 0.6, -0.3, -1.4, 0.1, 0.9, 0.0])
+    x = lwr.ee_position(q0)
+    T = lwr.link_pose(q0, "link4")
+    point = T[:3, :3] @ [0.06, 0.0, 0.1] + T[:3, 3]
+    cfg = ControllerConfig()
+    ctl = ContactController(lwr, PointToPoint(x, x + 1e-9, 1.0), cfg)
+    assert ctl.step(0.0, q0, ContactInput(np.array([0.0, 30.0, 0.0]), "link4", point)).state is (
+        ControlState.ABORT
+    )
+    bias = np.array([0.0, 0.15, 0.0])  # [N], under RETURN_MAX_FORCE_N and f_release
+    held = float(np.linalg.norm(bias)) / float(np.min(cfg.k_e))  # where the admittance rests
+    assert RETURN_MIN_ERROR_M < held < 0.05
+    q, resumed = q0.copy(), None
+    for k in range(1, 6000):  # 30 s
+        out = ctl.step(k * 0.005, q, ContactInput(bias, None, None, False))
+        if out.state is ControlState.IDLE:
+            resumed = k * 0.005
+            break
+        q = q + out.dq * 0.005
+    assert resumed is not None
+    print(f"resumed after {resumed:.2f} s")

@@ -100,7 +100,12 @@ _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 # guards, the error growing to 1.2 m). Then the arm goes back to q_c,d in joint space.
 RETURN_STALL_S = 1.0  # no progress for this long switches the return to joint space [s]
 RETURN_PROGRESS = 0.1  # progress: the admittance error falls by this fraction of itself [-]
-RETURN_MIN_ERROR_M = 0.05  # only an error this large can stall (not the admittance's tail) [m]
+# only an error this large can stall [m]: twice the default admittance_tolerance. The
+# admittance's own tail shrinks by K_a K_e = 1.75 1/s, far over RETURN_PROGRESS per second, but
+# a force estimate's bias under a model mismatch holds it where K_e e equals the bias (0.15 N at
+# 4.4 cm: `paper` with mass_spread 0.05, the identification and inertia_uncertainty 0.1, joints
+# 1 and 3 at their guards, stayed in abort from 48.8 s to the end with 0.05 here)
+RETURN_MIN_ERROR_M = 0.01
 # only with no force left: while a light touch (up to f_release) holds the arm, the admittance
 # is yielding to it, not stalled [N]
 RETURN_MAX_FORCE_N = 1.0

@@ -9,14 +9,20 @@ that run only; a yielding arm in abort, or a fast return, accelerates at hundred
 residuals of 2.4 Nm, false alarms).
 
 With an entrywise relative bound ``|dM_ij| <= eps |M_hat_ij|`` (``eps``: the inertia
-uncertainty), that part of the filtered torque is at most
+uncertainty) and ``dM`` varying slowly against the observer's filter, that part of the residual,
+``LPF(dM ddq / dt) = dM LPF(ddq / dt)``, is at most
 
-    b_k = a b_{k-1} + (1 - a) eps sum_j |M_hat_ij(q_k)| |dq_j,k - dq_j,k-1| / dt,
+    b_k = eps sum_j |M_hat_ij(q_k)| |a_j,k|,   a_k = c a_{k-1} + (1 - c) (dq_k - dq_k-1) / dt,
 
-``a = exp(-K_I dt)``: the observer's own first-order filter (``K_I`` its gains) of the bound of
-the torque it sees. :class:`~coexist.observer.collision_detector.CollisionDetector` adds ``b``
-to its thresholds (``step(r, dt, extra=b)``): a contact is detected where the residual exceeds
-what the thresholds and that bound together explain. A contact that itself decelerates the arm
+``c = exp(-K_I dt)``: the observer's own first-order filter (``K_I`` its gains) of the joint
+accelerations, signed. The absolute value comes after the filter, so the velocity noise
+differentiated at the sampling rate averages out instead of adding up (the real Panda's log at
+1 kHz: a median of 0.20-0.36 Nm on joints 1-4 at eps 0.1, against 0.68-1.28 Nm with the
+accelerations' magnitudes filtered), and a command that reverses every period gives the bound
+what it gives the residual: little. The
+:class:`~coexist.observer.collision_detector.CollisionDetector` adds ``b`` to its onset
+thresholds (``step(r, dt, extra=b)``): a contact is detected where the residual exceeds what
+the thresholds and that bound together explain. A contact that itself decelerates the arm
 raises the bound by ``eps`` times the torque that decelerates it, so with ``eps < 1`` it stays
 detectable. The Coriolis and gravity parts of the model's error are left to the calibration
 (they vary slowly with the posture and the speed).
@@ -60,16 +66,18 @@ class InertiaErrorBound:
         self.gains = K
         #: the bound of the last step, (n,) [Nm]
         self.bound = np.zeros(n)
+        #: the observer's filter of the joint accelerations, (n,) [rad/s^2]
+        self.acceleration = np.zeros(n)
         self._M = np.empty((n, n))
         self._dq_prev = np.zeros(n)
         self._ddq = np.empty(n)
-        self._x = np.empty(n)
         self._filter = ExactLowPass(K)
         self._started = False
 
     def reset(self) -> None:
         """Forget the past: the next step starts from ``b = 0``."""
         self.bound[:] = 0.0
+        self.acceleration[:] = 0.0
         self._started = False
 
     def step(self, q: np.ndarray, dq: np.ndarray, dt: float) -> np.ndarray:
@@ -93,16 +101,16 @@ class InertiaErrorBound:
         if self.uncertainty == 0.0:
             self._dq_prev[:] = dq
             return self.bound
-        M = robot.mass_matrix(q, out=self._M)
-        np.abs(M, out=M)
         ddq = self._ddq
         np.subtract(dq, self._dq_prev, out=ddq)
-        np.abs(ddq, out=ddq)
-        x = self._x
-        np.matmul(M, ddq, out=x)
-        x *= self.uncertainty / dt
-        self._filter.step(self.bound, x, dt)  # b = a b + (1 - a) x, the observer's own filter
+        ddq /= dt
+        self._filter.step(self.acceleration, ddq, dt)  # the observer's own filter, signed
         self._dq_prev[:] = dq
+        M = robot.mass_matrix(q, out=self._M)
+        np.abs(M, out=M)
+        np.abs(self.acceleration, out=ddq)
+        np.matmul(M, ddq, out=self.bound)
+        self.bound *= self.uncertainty
         return self.bound
 
     def run(self, t: np.ndarray, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
