@@ -484,6 +484,17 @@ def test_the_motion_answers_its_own_force_and_the_states_the_whole_one(lwr):
         a.step(0.5, q0, ContactInput(whole, "link4", point, True, 0.5, np.full(3, np.nan)))
 
 
+def _until_idle(ctl, q, inp, t_max):  # type: ignore[no-untyped-def]
+    """Step ``ctl`` with ``inp`` from ``q``, integrating its command at 200 Hz, until it is
+    back in IDLE (at most ``t_max`` [s]): ``(the time it resumed [s] or None, q then)``."""
+    for k in range(1, int(round(t_max / 0.005))):
+        out = ctl.step(k * 0.005, q, inp)
+        if out.state is ControlState.IDLE:
+            return k * 0.005, q
+        q = q + out.dq * 0.005
+    return None, q
+
+
 def test_a_return_in_the_other_elbow_branch_goes_back_in_joint_space(lwr):
     # an abort at the elbow (link 4's origin, which joints 4-7 do not move), released with the
     # arm back at x_c,d but the elbow bent the other way (q4 -1.4 -> +1.4 rad: the box of
@@ -503,13 +514,7 @@ def test_a_return_in_the_other_elbow_branch_goes_back_in_joint_space(lwr):
         assert ctl.step(0.0, q_cd, push).state is ControlState.ABORT
         q = q_cd + offset
         assert np.linalg.norm(lwr.link_pose(q, "link4")[:3, 3] - elbow) < 1e-9
-        resumed = None
-        for k in range(1, 4000):  # 20 s
-            out = ctl.step(k * 0.005, q, ContactInput(np.zeros(3), None, None, False))
-            if out.state is ControlState.IDLE:
-                resumed = k * 0.005
-                break
-            q = q + out.dq * 0.005
+        resumed, q = _until_idle(ctl, q, ContactInput(np.zeros(3), None, None, False), 20.0)
         assert resumed is not None
         print(f"resumed after {resumed:.2f} s, joint-space return: {joint_space}")
         assert ctl.posture_returns == int(joint_space)
@@ -551,12 +556,6 @@ def test_an_admittance_held_off_by_a_force_bias_returns_in_joint_space(lwr):
     bias = np.array([0.0, 0.15, 0.0])  # [N], under RETURN_MAX_FORCE_N and f_release
     held = float(np.linalg.norm(bias)) / float(np.min(cfg.k_e))  # where the admittance rests
     assert RETURN_MIN_ERROR_M < held < 0.05
-    q, resumed = q0.copy(), None
-    for k in range(1, 6000):  # 30 s
-        out = ctl.step(k * 0.005, q, ContactInput(bias, None, None, False))
-        if out.state is ControlState.IDLE:
-            resumed = k * 0.005
-            break
-        q = q + out.dq * 0.005
+    resumed, _ = _until_idle(ctl, q0, ContactInput(bias, None, None, False), 30.0)
     assert resumed is not None
     print(f"resumed after {resumed:.2f} s")
