@@ -56,7 +56,25 @@ def bench_control() -> list[Figure]:
         dq += lam * P @ dq_prev
         np.clip(dq, -robot.dq_max, robot.dq_max, out=dq)
 
+    # the abort's posture test (once per return from a posture far from q_c,d): an elbow
+    # bent the other way, which the task's motion cannot lead back
+    q_cd = np.array([-1.5, 0.6, -0.3, -1.4, 0.1, 0.9, 0.0])
+    flipped = q_cd.copy()
+    flipped[3] = 1.4
+    tester = ContactController(robot, h)
+    tester.q_cd = q_cd
+
+    def posture_test() -> None:
+        tester._posture_checked = False
+        tester._posture_lost(flipped)
+
     return [
+        Figure(
+            "control.posture_test_ms",
+            "ms",
+            time_call(posture_test, unit="ms", repeat=20),
+            note="the abort's posture test: a 3 s kinematic flow (150 steps), once per return",
+        ),
         Figure(
             "control.step_us",
             "us",

@@ -123,7 +123,7 @@ RETURN_TOL_RAD = 0.01  # back at q_c,d: every joint within this [rad]
 # it was at q_c,d, the null space towards q_c,d, both at the guards); if it does not end within
 # POSTURE_FLOW_TOL_RAD of q_c,d, the arm goes back in joint space.
 RETURN_POSTURE_RAD = 0.5  # [rad]
-POSTURE_FLOW_S = 3.0  # [s] (150 steps: about 5 ms once, when such a return completes)
+POSTURE_FLOW_S = 3.0  # [s] (150 steps, once per such return: control.posture_test_ms 3.8 ms)
 POSTURE_FLOW_DT = 0.02  # [s]
 POSTURE_FLOW_TOL_RAD = 0.2  # [rad]
 
