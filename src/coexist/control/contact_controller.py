@@ -83,6 +83,7 @@ from typing import NamedTuple
 import numpy as np
 import pinocchio as pin
 
+from coexist._lowpass import ExactLowPass
 from coexist._vec import norm
 from coexist.control.controller_config import ControllerConfig
 from coexist.control.damped_pseudoinverse import DampedPseudoinverse
@@ -263,6 +264,11 @@ class ContactController:
         self._dq = np.zeros(n)
         self._zero3 = np.zeros(3)
         self._df = np.empty(3)
+        self._force_filter = (
+            None
+            if cfg.force_filter_hz is None
+            else ExactLowPass(2.0 * math.pi * float(cfg.force_filter_hz))
+        )
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -450,11 +456,12 @@ class ContactController:
         robot, lim = self.robot, self.limiter
         x_goal = robot.ee_position(q_cd)
         qs = q.copy()
+        eye = np.eye(robot.n)
         for _ in range(int(round(POSTURE_FLOW_S / POSTURE_FLOW_DT))):
             J = robot.ee_jacobian(qs)
             Jp = self._flow_pinv.compute(J)  # the task's damped pseudoinverse
             dq = Jp @ (self.k_p * (x_goal - robot.ee_position(qs)))
-            dq += (np.eye(robot.n) - Jp @ J) @ (self.k_0 * (q_cd - qs))
+            dq += (eye - Jp @ J) @ (self.k_0 * (q_cd - qs))
             top = float(np.max(np.abs(dq / lim.v_max)))
             if top > 1.0:
                 dq /= top
@@ -540,13 +547,11 @@ class ContactController:
                     self._pt_local[:] = M.rotation.T @ (p - M.translation)
                     self._pt_fid, self._pt_time = fid, tp
         # the force the motion answers: low-passed (force_filter_hz), the states see F itself
-        if cfg.force_filter_hz is None:
+        if self._force_filter is None:
             self._f_motion[:] = fm
         else:
-            alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.force_filter_hz * dt)
-            np.subtract(fm, self._f_motion, out=self._df)
-            self._df *= alpha
-            self._f_motion += self._df
+            self._df[:] = fm
+            self._force_filter.step(self._f_motion, self._df, dt)
         need = detected or f_norm > cfg.f_relax
         if need:
             if self._need_since is None:

@@ -328,14 +328,16 @@ class JointLimiter:
         # s_b / 32) at which the task is kept; with none, none (the task alone)
         if self._secondary(a, b, 0.0, lo, hi, out, jacobian) > _TASK_LOST_TOL:
             return
-        s_ok, s_bad = 0.0, s_b
+        s_ok, s_bad, at_ok = 0.0, s_b, True  # at_ok: ``out`` holds s_ok's command
         for _ in range(5):
             s = 0.5 * (s_ok + s_bad)
-            if self._secondary(a, b, s, lo, hi, out, jacobian) <= _TASK_LOST_TOL:
+            at_ok = self._secondary(a, b, s, lo, hi, out, jacobian) <= _TASK_LOST_TOL
+            if at_ok:
                 s_ok = s
             else:
                 s_bad = s
-        self._secondary(a, b, s_ok, lo, hi, out, jacobian)
+        if not at_ok:
+            self._secondary(a, b, s_ok, lo, hi, out, jacobian)
 
     def _secondary(
         self,

@@ -34,8 +34,8 @@ import math
 
 import numpy as np
 
+from coexist._lowpass import ExactLowPass, filter_gains
 from coexist.errors import InputError
-from coexist.observer._lowpass import ExactLowPass
 from coexist.robot.model import RobotModel
 
 
@@ -58,9 +58,7 @@ class InertiaErrorBound:
                 "(0.05: the inertia known to 5 %)"
             )
         n = robot.n
-        K = np.broadcast_to(np.asarray(gains, dtype=float), (n,)).copy()
-        if not (np.isfinite(K).all() and (K > 0).all()):
-            raise InputError(f"gains K_I must be finite and > 0 [1/s], got {gains}")
+        K = filter_gains(gains, n, "gains K_I")
         self.robot = robot
         self.uncertainty = eps
         self.gains = K

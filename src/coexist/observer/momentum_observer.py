@@ -26,8 +26,8 @@ import math
 
 import numpy as np
 
+from coexist._lowpass import ExactLowPass, filter_gains
 from coexist.errors import InputError
-from coexist.observer._lowpass import ExactLowPass
 from coexist.robot.model import RobotModel
 
 
@@ -61,10 +61,7 @@ class MomentumObserver:
         self.torque_sampling = torque_sampling
         self.robot = robot
         n = robot.n
-        K = np.broadcast_to(np.asarray(gains, dtype=float), (n,)).copy()
-        if not np.all(np.isfinite(K)) or np.any(K <= 0):
-            raise InputError(f"observer gains K_I must be finite and > 0, got {K.tolist()}")
-        self.gains = K
+        self.gains = filter_gains(gains, n, "observer gains K_I")
         self.friction_compensation = friction_compensation and robot.friction is not None
         off = np.zeros(n) if torque_offset is None else np.asarray(torque_offset, dtype=float)
         if off.shape != (n,) or not np.isfinite(off).all():
