@@ -203,6 +203,65 @@ def refine_from_candidates(
     return ref, 0.0 if ref is None else ref.seconds
 
 
+def refine_camera_candidates(
+    refiner: ContactRefiner,
+    sc: Scenario,
+    q: np.ndarray,
+    r: np.ndarray,
+    points: Sequence[ContactPoint],
+    positions: Sequence[np.ndarray],
+    chosen: int,
+    stay_on: str | None = None,
+    previous: np.ndarray | None = None,
+    switch_test: LinkSwitchTest | None = None,
+) -> tuple[Refinement | None, float]:
+    """:func:`refine_from_candidates` as a run of ``sc`` calls it: the camera's candidates
+    ``points`` (nearest first; ``positions``: their points where they are at ``q`` [rad],
+    world [m]) weighed by :func:`camera_prior_costs` and :func:`camera_prior_stds` with the
+    scenario's ``[localization]`` settings; ``chosen``: the candidate that isolates the
+    residual ``r`` [Nm] (:func:`~coexist.observer.isolate_contact`)."""
+    lc = sc.localization
+    dists = [p.distance for p in points]
+    directs = [p.direct_distance for p in points]
+    return refine_from_candidates(
+        refiner,
+        q,
+        r,
+        positions,
+        [p.link for p in points],
+        chosen,
+        stay_on=stay_on,
+        previous=previous,
+        switch_test=switch_test,
+        camera_costs=camera_prior_costs(dists, directs, lc.refine_camera_std),
+        camera_stds=camera_prior_stds(
+            dists, directs, lc.refine_prior_std, lc.refine_prior_gap_scale
+        ),
+    )
+
+
+def make_localizer(
+    sc: Scenario,
+    model: RobotModel,
+    backend: str | None = None,
+    history: JointHistory | None = None,
+) -> ContactLocalizer:
+    """The contact localizer a run of ``sc`` uses on ``model``: the scenario's candidate
+    links and ``[localization]`` padding, cell, ``rho`` and tie-break; ``backend`` None: the
+    fastest available; ``history``: the joint history frames are synchronised against."""
+    lc = sc.localization
+    return ContactLocalizer(
+        model,
+        candidate_links=sc.robot.contact_links,
+        padding=lc.padding,
+        cell=lc.cell,
+        rho=lc.rho,
+        backend=backend,
+        history=history,
+        tie_padding=lc.tie_padding if lc.tie_break else None,
+    )
+
+
 def _to_link(model: RobotModel, q: np.ndarray, link: str, x: np.ndarray) -> np.ndarray:
     """World point ``x`` [m] in ``link``'s frame at ``q``."""
     T = model.link_pose(q, link)
@@ -454,7 +513,7 @@ def identify_model(
         ex = ExcitationTrajectory(
             q0, oc.identify_s, oc.identify_amplitude, model.q_min, model.q_max, seed=sc.seed
         )
-        nz = _joint_noise(sc).sampler(model.n, sc.seed + 2000)
+        nz = joint_noise(sc).sampler(model.n, sc.seed + 2000)
         dt = world.config.fri.control_period_s
         states = []
         for _ in range(int(round(oc.identify_s / dt)) + 1):
@@ -519,7 +578,7 @@ def calibrate_thresholds(
             torque_offset=_offset(identification),
             torque_sampling="mean",
         )
-        nz = _joint_noise(sc).sampler(model.n, sc.seed + 1000)
+        nz = joint_noise(sc).sampler(model.n, sc.seed + 1000)
         dt = world.config.fri.control_period_s
         zero = ContactInput(np.zeros(3), None, None, False, None)
         rmax = np.zeros(model.n)
@@ -598,7 +657,8 @@ def make_refiner(
     return ContactRefiner(model, **kwargs)
 
 
-def _joint_noise(sc: Scenario) -> JointNoise:
+def joint_noise(sc: Scenario) -> JointNoise:
+    """The joint sensors' noise of ``sc`` (``[noise]``: q, dq, tau spreads and tau bias)."""
     n = sc.noise
     return JointNoise(n.q_std, n.dq_std, n.tau_std, n.tau_bias)
 
@@ -758,15 +818,8 @@ def _run_scenario(
         )
         # the contact worker's own localizer, with kinematics of its own (it runs beside the
         # main loop's, see ContactWorker)
-        localizer = ContactLocalizer(
-            RobotModel(desc, base_pose=world.robot.base_pose),
-            candidate_links=sc.robot.contact_links,
-            padding=lc.padding,
-            cell=lc.cell,
-            rho=lc.rho,
-            backend=backend,
-            history=history,
-            tie_padding=lc.tie_padding if lc.tie_break else None,
+        localizer = make_localizer(
+            sc, RobotModel(desc, base_pose=world.robot.base_pose), backend, history
         )
         # the observers' model: the kinematics are the same, the dynamics maybe identified
         obs_model = observer_model(model, identification)
@@ -784,7 +837,7 @@ def _run_scenario(
         )
         no_extra = np.zeros(model.n)
         ctrl = _controller(sc, model, traj)
-        nz = _joint_noise(sc).sampler(model.n, sc.seed)
+        nz = joint_noise(sc).sampler(model.n, sc.seed)
         loc_period = 1.0 / lc.rate_hz
         next_loc = 0.0
         complete = sc.observer.force_prior == "normal"
@@ -886,28 +939,20 @@ def _run_scenario(
                 if refiner is not None:
                     # beyond the paper: the surface point near the camera's candidates that
                     # best explains the residual (a touch the one camera cannot see)
-                    links_now = [p.link for p in last_points]
                     prev = None
                     if stay_link is not None:  # the material point, where it is now
                         prev = _to_world(model, s.q, stay_link, stay_local)
-                    dists = [p.distance for p in last_points]
-                    directs = [p.direct_distance for p in last_points]
-                    cam_costs = camera_prior_costs(dists, directs, lc.refine_camera_std)
-                    cam_stds = camera_prior_stds(
-                        dists, directs, lc.refine_prior_std, lc.refine_prior_gap_scale
-                    )
-                    ref, spent = refine_from_candidates(
+                    ref, spent = refine_camera_candidates(
                         refiner,
+                        sc,
                         s.q,
                         r,
+                        last_points,
                         now,
-                        links_now,
                         iso.chosen,
                         stay_on=stay_link,
                         previous=prev,
                         switch_test=switch_test,
-                        camera_costs=cam_costs,
-                        camera_stds=cam_stds,
                     )
                     if loc is not None:
                         contact_ms[-1] += spent * 1e3
