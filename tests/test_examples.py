@@ -112,3 +112,16 @@ def test_random_scenarios_are_valid_scenario_files(tmp_path: Path) -> None:
     m = run(tmp_path / "lwr4p_0.toml", tmp_path / "out", duration=4.0, progress=False)
     assert m["detection.true_events"] >= 1 and m["detection.false_alarms"] == 0
     assert mod.expected_states(m)[0]  # relax during the light push
+
+
+def test_press_trials_prints_both_localisations() -> None:
+    out = subprocess.run(
+        [sys.executable, str(EXAMPLES / "press_trials.py"), "--obstacle", "hand", "--n", "3"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert out.returncode == 0, out.stderr
+    assert "3 presses of a hand" in out.stdout
+    lines = [ln for ln in out.stdout.splitlines() if "median" in ln]
+    assert len(lines) == 2 and "camera alone" in lines[0] and "with the residual" in lines[1]

@@ -16,8 +16,8 @@ from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.depth.virtual import VirtualRenderer
 from coexist.errors import InputError, StaleDataError
+from coexist.experiments.press_trials import SideOnPoints
 from coexist.robot import load_description
-from coexist.robot.mesh import face_normals
 from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
 
@@ -65,9 +65,7 @@ class Scene:
         self.loc.filter_.set_background(self.background)
         # the ground truth's visibility checks see the real (full, unpadded) meshes: the
         # placements do not depend on how the localizer simplifies its own
-        self.truth = VirtualRenderer(self.world.robot, padding=0.0, cell=0.0)
-        self.meshes = {g.link: g.mesh.transformed(g.placement) for g in self.desc.geometry}
-        self.normals = {k: face_normals(m) for k, m in self.meshes.items()}
+        self.side_on = SideOnPoints(self.world.robot, self.cam)
         self.rng = np.random.default_rng(0)
         m = self.world.model
         self.hand_geom = m.geom("hand").id
@@ -90,29 +88,7 @@ class Scene:
         the neighbouring link) is rejected: a hand cannot be inside the arm, and MuJoCo's
         contacts of such an overlap are no ground truth."""
         w, cam, rng = self.world, self.cam, self.rng
-        T = w.robot.link_pose(q, link)
-        m = self.meshes[link]
-        img = self.truth.render(q, cam)
-        k = self.truth.link_index[link]
-        for _ in range(60):
-            f = rng.integers(len(m.faces))
-            a, b = rng.random(2)
-            if a + b > 1:
-                a, b = 1 - a, 1 - b
-            t = m.vertices[m.faces[f]]
-            p = T[:3, :3] @ (t[0] + a * (t[1] - t[0]) + b * (t[2] - t[0])) + T[:3, 3]
-            n = T[:3, :3] @ self.normals[link][f]
-            view = (p - cam.pose[:3, 3]) / np.linalg.norm(p - cam.pose[:3, 3])
-            if abs(n @ view) > 0.5:
-                continue  # seen side-on, so the hand is beside the link in the image
-            u, v, z = np.rint(cam.project(p[None])[0][:2]).astype(int).tolist() + [0]
-            if not (0 <= u < 512 and 0 <= v < 424):
-                continue
-            if (
-                img.surface_id[v, u] != k
-                or abs(img.surface[v, u] - cam.project(p[None])[0, 2]) > 0.01
-            ):
-                continue  # that point of the link is hidden
+        for p, n in self.side_on.draw(q, link, rng):
             c = p + n * (self.reach + gap)
             quat = np.zeros(4)
             mujoco.mju_quatZ2Vec(quat, n)
