@@ -16,7 +16,7 @@ from coexist.depth.localizer import ContactLocalizer
 from coexist.depth.sync import JointHistory
 from coexist.depth.virtual import VirtualRenderer
 from coexist.errors import InputError, StaleDataError
-from coexist.experiments.press_trials import SideOnPoints
+from coexist.experiments.press_trials import SideOnPoints, obstacle_fits
 from coexist.robot import load_description
 from coexist.sim.sensors import KinectNoise, SimulatedKinect
 from coexist.sim.world import OBSTACLE_CONAFFINITY, OBSTACLE_CONTYPE, World
@@ -94,15 +94,8 @@ class Scene:
             mujoco.mju_quatZ2Vec(quat, n)
             w.data.mocap_pos[0], w.data.mocap_quat[0] = c, quat
             mujoco.mj_forward(w.model, w.data)
-            hu, hv, hz = cam.project(c[None])[0]
-            if not (0 <= hu < 511 and 0 <= hv < 423):
-                continue
-            if abs(self.kinect.exact_depth()[round(hv), round(hu)] - hz) > self.extent + 0.01:
-                continue  # the hand is hidden behind the robot
-            if c[2] - self.bottom < 0.02:
-                continue  # in the table
-            if self.penetration() > 0.005:
-                continue  # inside the arm
+            if not obstacle_fits(self.kinect, c, self.extent, self.bottom, self.penetration):
+                continue  # out of view, hidden behind the robot, in the table or the arm
             if not may_hide_robot:
                 alone = self.kinect.exact_depth(hide_robot=True)
                 hand_px = alone < self.empty - 0.02

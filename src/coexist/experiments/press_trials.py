@@ -19,7 +19,7 @@ from every hidden point of the padded link; the residual carries where the force
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -198,6 +198,32 @@ def _centre(contacts: Sequence[ContactTruth]) -> np.ndarray:
     return np.sum([wi * c.position for wi, c in zip(w, contacts, strict=True)], axis=0) / w.sum()
 
 
+def obstacle_fits(
+    kinect: SimulatedKinect,
+    centre: np.ndarray,
+    extent_m: float,
+    bottom_m: float,
+    penetration: Callable[[], float],
+) -> bool:
+    """Whether an obstacle placed (in the world ``kinect`` renders) with its centre at
+    ``centre`` (3,) [m] is a fair trial: its centre inside the camera's image and not hidden
+    behind the robot (the rendered depth there within ``extent_m`` + 1 cm of the centre's, its
+    largest half-width [m]), its lowest point (``bottom_m`` below the centre [m]) 2 cm above
+    the table, and ``penetration()``, its deepest penetration of the arm [m], at most 5 mm (a
+    hand cannot be inside the arm, and MuJoCo's contacts of such an overlap are no ground
+    truth)."""
+    cam = kinect.camera
+    w, h = cam.intrinsics.width, cam.intrinsics.height
+    hu, hv, hz = cam.project(np.asarray(centre, dtype=float)[None])[0]
+    if not (0 <= hu < w - 1 and 0 <= hv < h - 1):
+        return False
+    if abs(kinect.exact_depth()[round(hv), round(hu)] - hz) > extent_m + 0.01:
+        return False  # hidden behind the robot
+    if centre[2] - bottom_m < 0.02:
+        return False  # in the table
+    return penetration() <= 0.005
+
+
 class _Press(Pusher):
     """A pusher aimed by the trial: a fixed target and force cap."""
 
@@ -330,21 +356,11 @@ class _Trials:
 
     def _place(self, q: np.ndarray, link: str) -> tuple[np.ndarray, np.ndarray] | None:
         """A side-on point of ``link`` where the obstacle fits, with its normal."""
-        cam = self.cam
-        w, h = cam.intrinsics.width, cam.intrinsics.height
         for p, n in self.points.draw(q, link, self.rng):
             c = p + n * (self.reach - 0.002)  # pressed 2 mm in
             self._put(c, n)
-            hu, hv, hz = cam.project(c[None])[0]
-            if not (0 <= hu < w - 1 and 0 <= hv < h - 1):
-                continue
-            if abs(self.kinect.exact_depth()[round(hv), round(hu)] - hz) > self.extent + 0.01:
-                continue  # the obstacle is hidden behind the robot
-            if c[2] - self.bottom < 0.02:
-                continue  # in the table
-            if self._penetration() > 0.005:
-                continue  # inside the arm
-            return p, n
+            if obstacle_fits(self.kinect, c, self.extent, self.bottom, self._penetration):
+                return p, n
         return None
 
     def run(
