@@ -145,3 +145,14 @@ def test_bad_input() -> None:
         run_press_trials(0, "box")
     with pytest.raises(UnknownNameError, match="link2"):
         run_press_trials(1, "box", links=["link2"])  # not a candidate of the paper's
+
+
+def test_a_link_of_several_meshes_is_drawn_from_all() -> None:
+    from coexist.experiments.press_trials import _joined
+    from coexist.robot.mesh import box
+
+    a, b = box([0.1, 0.1, 0.1]), box([0.2, 0.1, 0.1])
+    j = _joined([a, b])
+    assert j.area == pytest.approx(a.area + b.area)
+    np.testing.assert_array_equal(j.faces[len(a.faces) :], b.faces + len(a.vertices))
+    assert _joined([a]) is a

@@ -7,7 +7,7 @@ there along the surface normal with a compliant pusher (:mod:`coexist.sim.pusher
 cap drawn from ``force_range``): a box with its largest face flat on the link, or a hand
 (capsule) poking with its cap. The robot holds its configuration under its joint impedance;
 the momentum observer runs on the noisy joint sensors at the control rate; at the end one
-depth frame (noise on) is captured and localised with the scenario's localizer, the
+depth frame (noise on) per camera is captured and localised with the scenario's localizer, the
 candidate that isolates the residual is the paper's point, and the scenario's refinement
 (:func:`~coexist.experiments.runner.refine_camera_candidates`) gives the system's point.
 
@@ -151,9 +151,11 @@ class SideOnPoints:
         # visibility on the full, unpadded meshes
         self.renderer = VirtualRenderer(robot, padding=0.0, cell=0.0)
         desc = robot.description
-        self.meshes: dict[str, TriMesh] = {
-            g.link: g.mesh.transformed(g.placement) for g in desc.geometry
-        }
+        # each link's real surface in its frame (a link of several meshes: all of them)
+        parts: dict[str, list[TriMesh]] = {}
+        for g in desc.geometry:
+            parts.setdefault(g.link, []).append(g.mesh.transformed(g.placement))
+        self.meshes = {k: _joined(v) for k, v in parts.items()}
         self.normals = {k: face_normals(m) for k, m in self.meshes.items()}
 
     def draw(
@@ -224,6 +226,19 @@ def obstacle_fits(
     return penetration() <= 0.005
 
 
+def _joined(meshes: Sequence[TriMesh]) -> TriMesh:
+    """One mesh of several (their faces re-indexed; the first alone as it is)."""
+    if len(meshes) == 1:
+        return meshes[0]
+    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
+    return TriMesh(
+        np.concatenate([m.vertices for m in meshes]),
+        np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=True)]).astype(
+            np.int32
+        ),
+    )
+
+
 class _Press(Pusher):
     """A pusher aimed by the trial: a fixed target and force cap."""
 
@@ -245,7 +260,8 @@ def run_press_trials(
 ) -> list[PressTrial]:
     """``n_trials`` presses of ``obstacle`` (``"box"`` or ``"hand"``, :data:`OBSTACLES`) on the
     robot, camera, noise and localisation settings of ``scenario`` (a built-in name, a TOML
-    path or a :class:`~coexist.sim.scenario.Scenario`; its first camera), on ``links``
+    path or a :class:`~coexist.sim.scenario.Scenario`: every camera's frame is localised, the
+    candidates fused across cameras as Remark 3, the placements drawn for its first), on ``links``
     (default: the scenario's candidate links), seeded.
 
     A drawn placement is skipped where the obstacle would sink more than 5 mm into the arm,
@@ -291,8 +307,7 @@ def run_press_trials(
         max_force=1.5 * hi,
     )
     pusher = _Press(spec)
-    cam = make_cameras(sc)[0]
-    with World(desc, cameras=[cam], build_extra=pusher.build) as world:
+    with World(desc, cameras=make_cameras(sc), build_extra=pusher.build) as world:
         pusher.attach(world)
         return _Trials(world, pusher, sc, obstacle, seed).run(
             n_trials, links, force_range, duration_s, max_attempts or 60 * n_trials
@@ -323,11 +338,18 @@ class _Trials:
         self.rng = np.random.default_rng(seed)
         self.seed = seed
         self.cam = world.cameras[0]
-        self.kinect = SimulatedKinect(world, self.cam, noise=kinect_noise(sc), seed=seed + 1)
+        # one sensor per camera, each with its own noise stream; the first is the one the
+        # placements are drawn for (seen side-on, the obstacle in view)
+        self.kinects = [
+            SimulatedKinect(world, c, noise=kinect_noise(sc), seed=seed + 1 + 1000 * i)
+            for i, c in enumerate(world.cameras)
+        ]
+        self.kinect = self.kinects[0]
         self.model = RobotModel(world.robot.description, base_pose=world.robot.base_pose)
         self.localizer = make_localizer(sc, self.model)
         if sc.localization.background:  # the empty scene: the pusher parked, the robot hidden
-            self.localizer.filter_.set_background(self.kinect.background())
+            for k in self.kinects:
+                self.localizer.filter_.set_background(k.background())
         traj = make_trajectory(sc)
         q0 = start_posture(sc, self.model, traj)
         desc = world.robot.description
@@ -336,7 +358,8 @@ class _Trials:
         self.points = SideOnPoints(world.robot, self.cam)
 
     def close(self) -> None:
-        self.kinect.close()
+        for k in self.kinects:
+            k.close()
 
     def _put(self, centre: np.ndarray, normal: np.ndarray) -> None:
         """The obstacle at rest at ``centre`` [m], its z axis (a box's face normal, a capsule's
@@ -439,7 +462,7 @@ class _Trials:
             truth = _centre(cs)
             regions = {k: _centre([c for c in cs if c.link == k]) for k in touched}
             tau_ext = w.external_torque()
-            res = self.localizer.localize(s.q, self.kinect.capture())
+            res = self.localizer.localize(s.q, [k.capture() for k in self.kinects])
         finally:
             self.pusher.aim = (_PARK, 1.0)
         cam_pt = cam_link = pt = pt_link = None
