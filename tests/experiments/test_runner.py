@@ -599,3 +599,24 @@ def test_the_normal_prior_waits_for_the_camera_to_see_the_touch():
     assert not camera_saw_touch(point, cands, far, 0.03)
     assert camera_saw_touch(point, cands, far, 0.0)  # 0: the prior everywhere
     assert not camera_saw_touch(point, [], [], 0.03)
+
+
+def test_prepare_run_makes_what_a_run_starts_from() -> None:
+    from coexist.experiments.runner import prepare_run
+
+    sc = _scenario([_push("link3", 2.5, 5.0, 12.0)], 8.0, mass_spread=0.1)
+    a, b = prepare_run(sc), prepare_run(sc)
+    # the simulated robot's link masses are off the model's; its kinematics are the model's
+    model, world = RobotModel(a.description), RobotModel(a.world_description)
+    masses = np.array([i.mass for i in model.model.inertias])
+    off = np.array([i.mass for i in world.model.inertias])
+    assert np.max(np.abs(off / np.maximum(masses, 1e-9) - 1)[masses > 0]) > 0.01
+    np.testing.assert_allclose(model.link_pose(a.q0, "link7"), world.link_pose(a.q0, "link7"))
+    assert a.identification is None  # identify_s 0
+    assert a.residual_std is not None and np.all(a.residual_std > 0)
+    assert np.all(a.thresholds > a.residual_std)
+    assert [c.name for c in a.cameras] == [c.name for c in a.known_cameras] == ["kinect"]
+    np.testing.assert_array_equal(a.cameras[0].pose, a.known_cameras[0].pose)  # no pose error
+    # seeded: the same twice
+    np.testing.assert_array_equal(a.thresholds, b.thresholds)
+    np.testing.assert_array_equal(a.q0, b.q0)

@@ -27,23 +27,25 @@ import numpy as np
 
 from coexist._vec import norm
 from coexist.depth.camera import Camera
+from coexist.depth.filter import BackgroundModel
+from coexist.depth.frame import DepthFrame
 from coexist.depth.localizer import ContactPoint
 from coexist.depth.virtual import VirtualRenderer
 from coexist.errors import InputError, SimulationError, UnknownNameError
 from coexist.experiments.runner import (
     FORCE_LEVER_TOL_M,
-    calibrate_thresholds,
+    RunSetup,
     joint_noise,
     kinect_noise,
-    make_cameras,
     make_localizer,
     make_refiner,
-    make_trajectory,
+    observer_model,
+    prepare_run,
     refine_camera_candidates,
-    start_posture,
+    torque_offset,
 )
 from coexist.observer import MomentumObserver, isolate_contact
-from coexist.robot import RobotModel, load_description
+from coexist.robot import RobotModel
 from coexist.robot.mesh import TriMesh, face_normals
 from coexist.sim.pushers import Pusher, PusherSpec, Waypoint
 from coexist.sim.scenario import Scenario, load_scenario
@@ -269,10 +271,12 @@ def run_press_trials(
     non-candidate link, leave the arm touching anything else, or end with a contact force
     under half the drawn one (it slid off) or over 1.5 times it (wedged).
 
-    The refinement weighs the residual as a run of the scenario does: ``sigma_r`` from the
-    scenario's contact-free calibration run (:func:`~coexist.experiments.runner.
-    calibrate_thresholds`, its task for ``observer.calibration_s``) unless the scenario gives
-    ``refine_residual_std``.
+    Everything is prepared as a run of the scenario prepares it
+    (:func:`~coexist.experiments.runner.prepare_run`): the simulated robot (its masses off the
+    model by ``mass_spread``), the observer's identification (``observer.identify_s``), the
+    contact-free calibration run that sets the refiner's ``sigma_r`` (unless the scenario gives
+    ``refine_residual_std``), and the cameras as the localisation knows them (``pose_error``,
+    ``fit_pose``); the world renders from the true ones.
 
     Raises:
         UnknownNameError: an unknown obstacle or link.
@@ -291,7 +295,7 @@ def run_press_trials(
         )
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     shape, size = OBSTACLES[obstacle]
-    desc = load_description(sc.robot.name)
+    setup = prepare_run(sc)
     # the carriage on its spring in series with the soft mount, critically damped: the press
     # settles (time constant about 80 ms) and the residual then equals the contact's torque
     k_series = 1.0 / (1.0 / _STIFFNESS + 1.0 / _COMPLIANCE)
@@ -307,20 +311,26 @@ def run_press_trials(
         max_force=1.5 * hi,
     )
     pusher = _Press(spec)
-    with World(desc, cameras=make_cameras(sc), build_extra=pusher.build) as world:
+    with World(setup.world_description, cameras=setup.cameras, build_extra=pusher.build) as world:
         pusher.attach(world)
-        return _Trials(world, pusher, sc, obstacle, seed).run(
+        return _Trials(world, pusher, sc, setup, obstacle, seed).run(
             n_trials, links, force_range, duration_s, max_attempts or 60 * n_trials
         )
 
 
 class _Trials:
-    """The state shared by one batch of press trials (one world, one camera)."""
+    """The state shared by one batch of press trials (one world and its cameras)."""
 
     def __init__(
-        self, world: World, pusher: _Press, sc: Scenario, obstacle: str, seed: int
+        self,
+        world: World,
+        pusher: _Press,
+        sc: Scenario,
+        setup: RunSetup,
+        obstacle: str,
+        seed: int,
     ) -> None:
-        self.world, self.pusher, self.sc = world, pusher, sc
+        self.world, self.pusher, self.sc, self.setup = world, pusher, sc, setup
         m = world.model
         self.geom = m.geom(pusher.geom_name).id
         joints = [f"press/slide{i}" for i in range(3)] + [f"press/soft{i}" for i in range(3)]
@@ -345,16 +355,14 @@ class _Trials:
             for i, c in enumerate(world.cameras)
         ]
         self.kinect = self.kinects[0]
-        self.model = RobotModel(world.robot.description, base_pose=world.robot.base_pose)
+        # the observer's, the localizer's and the refiner's robot: the model, which the world
+        # may not be (mass_spread)
+        self.model = RobotModel(setup.description, base_pose=world.robot.base_pose)
         self.localizer = make_localizer(sc, self.model)
         if sc.localization.background:  # the empty scene: the pusher parked, the robot hidden
-            for k in self.kinects:
-                self.localizer.filter_.set_background(k.background())
-        traj = make_trajectory(sc)
-        q0 = start_posture(sc, self.model, traj)
-        desc = world.robot.description
-        _, calibrated_std = calibrate_thresholds(sc, desc, desc, q0)
-        self.refiner = make_refiner(sc, self.model, calibrated_std)
+            for k, known in zip(self.kinects, setup.known_cameras, strict=True):
+                self.localizer.filter_.set_background(BackgroundModel(k.background().depth, known))
+        self.refiner = make_refiner(sc, self.model, setup.residual_std)
         self.points = SideOnPoints(world.robot, self.cam)
 
     def close(self) -> None:
@@ -441,7 +449,13 @@ class _Trials:
         cap = 1.5 * force_n
         self.pusher.aim = (tuple((p - inside * n).tolist()), cap)  # type: ignore[assignment]
         try:
-            obs = MomentumObserver(model, sc.observer.gain, torque_sampling="mean")
+            ident = self.setup.identification
+            obs = MomentumObserver(
+                observer_model(model, ident),
+                sc.observer.gain,
+                torque_offset=torque_offset(ident),
+                torque_sampling="mean",
+            )
             sampler = joint_noise(sc).sampler(model.n, self.seed * 100_003 + attempt)
             dt = w.config.fri.control_period_s
             s, r = None, np.zeros(model.n)
@@ -462,7 +476,14 @@ class _Trials:
             truth = _centre(cs)
             regions = {k: _centre([c for c in cs if c.link == k]) for k in touched}
             tau_ext = w.external_torque()
-            res = self.localizer.localize(s.q, [k.capture() for k in self.kinects])
+            # each frame as the localisation knows its camera (the scenario's pose error)
+            frames = [
+                DepthFrame(f.t, f.depth, known)
+                for f, known in zip(
+                    (k.capture() for k in self.kinects), self.setup.known_cameras, strict=True
+                )
+            ]
+            res = self.localizer.localize(s.q, frames)
         finally:
             self.pusher.aim = (_PARK, 1.0)
         cam_pt = cam_link = pt = pt_link = None

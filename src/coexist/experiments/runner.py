@@ -34,7 +34,7 @@ import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import mujoco
 import numpy as np
@@ -551,10 +551,6 @@ def observer_model(model: RobotModel, identification: Identification | None) -> 
     return model if identification is None else identification.apply(model)
 
 
-def _offset(identification: Identification | None) -> np.ndarray | None:
-    return None if identification is None else identification.torque_offset
-
-
 def calibrate_thresholds(
     sc: Scenario,
     desc: RobotDescription,
@@ -575,7 +571,7 @@ def calibrate_thresholds(
         obs = MomentumObserver(
             observer_model(model, identification),
             oc.gain,
-            torque_offset=_offset(identification),
+            torque_offset=torque_offset(identification),
             torque_sampling="mean",
         )
         nz = joint_noise(sc).sampler(model.n, sc.seed + 1000)
@@ -746,6 +742,58 @@ class _AnyOf:
         return self.ctrl_c.is_set() or (self.stop is not None and self.stop.is_set())
 
 
+class RunSetup(NamedTuple):
+    """What a run of a scenario prepares before its loop (:func:`prepare_run`).
+
+    Attributes:
+        description: the robot's description, the model the observer and controller use.
+        world_description: the simulated robot (its links' masses off the model by the
+            scenario's ``mass_spread``; else ``description``).
+        q0: (n,) start posture [rad].
+        identification: the observer's model fitted to a contact-free excitation
+            (``observer.identify_s``; None when 0).
+        thresholds: (n,) the detection thresholds [Nm].
+        residual_std: (n,) the contact-free residual's standard deviation [Nm] (None: no
+            calibration run, the scenario gives the thresholds).
+        cameras: the true cameras (the world's).
+        known_cameras: the cameras as the localisation knows them (the scenario's calibration
+            error, fitted where it asks).
+        camera_info: per camera, the believed pose's error before and after the fit.
+    """
+
+    description: RobotDescription
+    world_description: RobotDescription
+    q0: np.ndarray
+    identification: Identification | None
+    thresholds: np.ndarray
+    residual_std: np.ndarray | None
+    cameras: list[Camera]
+    known_cameras: list[Camera]
+    camera_info: list[dict[str, Any]]
+
+
+def prepare_run(sc: Scenario) -> RunSetup:
+    """The robot, start posture, identification, thresholds and cameras of a run of ``sc``,
+    in the order a run makes them (each contact-free run seeded from ``sc.seed``)."""
+    desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
+    world_desc = (
+        scale_link_masses(desc, spread=sc.mass_spread, seed=sc.seed) if sc.mass_spread else desc
+    )
+    q0 = start_posture(sc, RobotModel(desc), make_trajectory(sc))
+    identification = identify_model(sc, desc, world_desc, q0)
+    thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0, identification)
+    cams = make_cameras(sc)
+    known, camera_info = believed_cameras(sc, cams, world_desc, desc, q0)
+    return RunSetup(
+        desc, world_desc, q0, identification, thresholds, residual_std, cams, known, camera_info
+    )
+
+
+def torque_offset(identification: Identification | None) -> np.ndarray | None:
+    """The joint torque sensors' offset [Nm] (n,) an identification found (None: none)."""
+    return None if identification is None else identification.torque_offset
+
+
 def _run_scenario(
     sc: Scenario,
     duration: float | None,
@@ -754,19 +802,13 @@ def _run_scenario(
     stop: _AnyOf,
 ) -> RunResult:
     duration = sc.duration if duration is None else check_duration(duration)
-    desc = load_description(sc.robot.name, package_dirs=sc.robot.package_dirs)
-    world_desc = (
-        scale_link_masses(desc, spread=sc.mass_spread, seed=sc.seed) if sc.mass_spread else desc
-    )
+    setup = prepare_run(sc)
+    desc, world_desc, q0 = setup.description, setup.world_description, setup.q0
+    identification = setup.identification
+    thresholds, residual_std = setup.thresholds, setup.residual_std
+    cams, known, camera_info = setup.cameras, setup.known_cameras, setup.camera_info
     nominal = RobotModel(desc)
     traj = make_trajectory(sc)
-    q0 = start_posture(sc, nominal, traj)
-    identification = identify_model(sc, desc, world_desc, q0)
-    thresholds, residual_std = calibrate_thresholds(sc, desc, world_desc, q0, identification)
-
-    cams = make_cameras(sc)  # the true cameras (the world's)
-    # the cameras as the localisation knows them: with the scenario's calibration error, fitted
-    known, camera_info = believed_cameras(sc, cams, world_desc, desc, q0)
     pushers = make_pushers(sc, nominal)
 
     def build(spec: Any) -> None:
@@ -823,7 +865,7 @@ def _run_scenario(
         )
         # the observers' model: the kinematics are the same, the dynamics maybe identified
         obs_model = observer_model(model, identification)
-        offset = _offset(identification)
+        offset = torque_offset(identification)
         obs = MomentumObserver(
             obs_model, sc.observer.gain, torque_offset=offset, torque_sampling="mean"
         )
