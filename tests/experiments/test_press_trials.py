@@ -156,3 +156,10 @@ def test_a_link_of_several_meshes_is_drawn_from_all() -> None:
     assert j.area == pytest.approx(a.area + b.area)
     np.testing.assert_array_equal(j.faces[len(a.faces) :], b.faces + len(a.vertices))
     assert _joined([a]) is a
+
+
+def test_too_few_placements_say_what_to_change() -> None:
+    from coexist.errors import SimulationError
+
+    with pytest.raises(SimulationError, match="raise max_attempts"):
+        run_press_trials(3, "box", links=["link7"], max_attempts=1)

@@ -412,7 +412,10 @@ class _Trials:
             while len(out) < n_trials:
                 if attempts >= max_attempts:
                     raise SimulationError(
-                        f"only {len(out)} of {n_trials} press placements in {attempts} draws"
+                        f"only {len(out)} of {n_trials} press placements in {attempts} draws: "
+                        "raise max_attempts, or press where the obstacle fits (fewer or other "
+                        "links, a smaller obstacle; a draw is rejected where it would sink into "
+                        "the arm, hide behind it or reach into the table)"
                     )
                 attempts += 1
                 trial = self._trial(cands, force_range, duration_s, attempts)
