@@ -75,7 +75,8 @@ def test_box_presses_with_the_residual() -> None:
     # right 93 / 95 / 95 %; the camera's point alone 3.0 / 3.1 / 3.1 cm, 6.1 / 7.6 / 4.5 cm,
     # 94 / 84 / 96 %. The tail: link 3, whose residual sees no force through the shoulder
     # (a box on the elbow end of the upper arm pushes along it) and cannot place a side push
-    # along the arm, and links either side of a joint a force passes through
+    # along the arm, hidden touches, and link misses across a joint (the relink margin keeps
+    # the neighbour the coarse samples favoured: docs/measurements.md)
     s = _summary(_trials("box"))
     assert s["median"] <= 0.02  # the issue's bar
     assert s["p95"] <= 0.07
@@ -89,7 +90,8 @@ def test_box_presses_with_the_residual() -> None:
 @pytest.mark.xfail(
     reason="issue 4 bars not met by the press trials' tails: p95 5.2-5.4 cm > 4 cm for a box "
     "(link right 93-95 %), 3.7-6.1 cm for a hand (94-98 %): touches of link 3 and of links "
-    "either side of a joint, where the residual cannot tell and the camera is 4-9 cm off",
+    "either side of a joint (the refiner's relink margin keeps the neighbour the coarse samples "
+    "favoured), and hidden touches the camera places 4-9 cm off",
     strict=False,
 )
 def test_presses_meet_the_issue_bars_with_the_residual() -> None:
