@@ -165,3 +165,12 @@ def test_too_few_placements_say_what_to_change() -> None:
 
     with pytest.raises(SimulationError, match="raise max_attempts"):
         run_press_trials(3, "box", links=["link7"], max_attempts=1)
+
+
+def test_panda_hand_presses_meet_the_issue_bars() -> None:
+    # the same check on the Panda (its scenario's camera, links 3-7): measured (Xeon VM, seed
+    # 0) median 0.99 cm, p95 3.5 cm, link right 98 %; the camera alone 1.59 / 4.7 cm / 100 %
+    s = _summary(run_press_trials(100, "hand", "panda", seed=0))
+    assert s["median"] <= 0.02
+    assert s["p95"] <= 0.04
+    assert s["link"] >= 0.95
