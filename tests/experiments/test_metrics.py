@@ -78,3 +78,24 @@ def test_force_error_per_touched_link() -> None:
     m = compute_metrics(log, 1.0, [], [])
     assert m["force.rel_error_median_by_link"] == pytest.approx({"link3": 0.25, "link5": 0.02})
     assert m["force.rel_error_median"] == pytest.approx(0.25)  # the run's median: link 3's
+
+
+def test_link_accuracy_over_the_candidate_links() -> None:
+    t = np.arange(0.0, 1.0, 0.005)
+    n = t.size  # 200 ticks in contact, detected, with a point
+    log = _log([(0.0, ControlState.ABORT)], np.zeros(n), t)
+    log["detected"][:] = True
+    log["point_est"][:] = 0.0
+    log["point_error"][:] = 0.01
+    log["force_true"][:, 1] = 10.0
+    # 20 ticks mostly on link 2 (not a candidate: never reported), 180 on link 3, 9 of them
+    # put on the wrong link
+    log["link_true"] = np.array(["link2"] * 20 + ["link3"] * 180)
+    log["link_touched"] = np.array([False] * 20 + [True] * 171 + [False] * 9)
+    m = compute_metrics(log, 1.0, [], [], candidate_links=("link3", "link4"))
+    assert m["localization.link_accuracy"] == pytest.approx(171 / 200)
+    assert m["localization.link_accuracy_candidates"] == pytest.approx(171 / 180)
+    assert m["localization.non_candidate_fraction"] == pytest.approx(0.1)
+    m = compute_metrics(log, 1.0, [], [])  # unknown candidates
+    assert m["localization.link_accuracy_candidates"] is None
+    assert m["localization.non_candidate_fraction"] is None

@@ -14,6 +14,11 @@ Keys (stable; units in the names):
   contact: its position; a hand or a box on two links at once is one contact, Remark 2, and
   either touch point is right.
 - ``localization.link_accuracy``: fraction of those ticks whose estimated link is touched.
+- ``localization.link_accuracy_candidates``: the same over the ticks whose true contact's
+  main link (``link_true``: the link most of its force is on) is one the localisation may
+  report (``candidate_links``; the paper leaves out links 1-2, which cannot move the contact
+  point away), with ``localization.non_candidate_fraction`` the share of the ticks left out;
+  both null when the candidate links are not given.
 - ``localization.depth_only_error_m_median``, ``localization.depth_only_link_accuracy``: the
   same for the depth-space point alone (the paper's), before the residual refines it
   (``[localization] residual_refine``; equal to the above when it is off).
@@ -124,6 +129,7 @@ def compute_metrics(
     contact_ms: list[float],
     control_ms: list[float],
     contact_threshold_n: float = 1.0,
+    candidate_links: tuple[str, ...] | list[str] = (),
 ) -> dict[str, Any]:
     t = log["t"]
     f_true = np.linalg.norm(log["force_true"], axis=1)
@@ -147,6 +153,12 @@ def compute_metrics(
     sel = det & has_point & in_contact
     loc_err = log["point_error"][sel]
     link_ok = log["link_touched"][sel].astype(bool)
+    cand_ok: np.ndarray | None = None
+    non_candidate: float | None = None
+    if candidate_links and "link_true" in log:
+        on_candidate = np.isin(np.asarray(log["link_true"])[sel], list(candidate_links))
+        cand_ok = link_ok[on_candidate]
+        non_candidate = float(1.0 - on_candidate.mean()) if on_candidate.size else None
     depth_err = log["point_error_depth"][sel]
     depth_ok = log["link_touched_depth"][sel].astype(bool)
     fsel = det & has_point & (f_true > 2.0)
@@ -206,6 +218,10 @@ def compute_metrics(
         "localization.error_m_median": med(loc_err),
         "localization.error_m_p95": float(np.percentile(loc_err, 95)) if loc_err.size else None,
         "localization.link_accuracy": float(link_ok.mean()) if link_ok.size else None,
+        "localization.link_accuracy_candidates": (
+            float(cand_ok.mean()) if cand_ok is not None and cand_ok.size else None
+        ),
+        "localization.non_candidate_fraction": non_candidate,
         "localization.samples": int(sel.sum()),
         "localization.depth_only_error_m_median": med(depth_err),
         "localization.depth_only_link_accuracy": float(depth_ok.mean()) if depth_ok.size else None,

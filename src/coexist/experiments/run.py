@@ -17,7 +17,9 @@ from coexist.sim.scenario import Scenario, check_duration, load_scenario
 
 def write_outputs(res: RunResult, out: Path) -> dict[str, Any]:
     out = output_dir(out)
-    metrics = compute_metrics(res.log, res.wall_s, res.contact_ms, res.control_ms)
+    metrics = compute_metrics(
+        res.log, res.wall_s, res.contact_ms, res.control_ms, candidate_links=res.candidate_links
+    )
     metrics["timing.warm_up_s"] = res.warm_up_s
     metrics["scenario"] = res.scenario.name
     metrics["seed"] = res.scenario.seed

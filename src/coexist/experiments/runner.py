@@ -478,6 +478,8 @@ class RunResult:
     #: the observers' model identification before the calibration (``[observer]
     #: identify_s``); None: the model as described
     identification: Identification | None = None
+    #: the links the localisation may report (the paper leaves out links 1-2); empty: unknown
+    candidate_links: tuple[str, ...] = ()
 
 
 def _force_observer(
@@ -1132,6 +1134,7 @@ def _run_scenario(
             camera_info,
             stopped_at,
             identification,
+            localizer.candidate_links,
         )
     finally:
         if worker is not None:
