@@ -100,6 +100,9 @@ def test_outputs_are_written(relax_run):
         "timing.realtime_factor",
     ):
         assert key in saved, key
+    # a touch of link 3 alone: every counted tick is on a candidate link
+    assert saved["localization.non_candidate_fraction"] == 0.0
+    assert saved["localization.link_accuracy_candidates"] == saved["localization.link_accuracy"]
     log = np.load(out / "log.npz")
     n = log["t"].size
     assert n == 1600  # 8 s at 200 Hz
