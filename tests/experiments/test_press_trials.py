@@ -174,3 +174,18 @@ def test_panda_hand_presses_meet_the_issue_bars() -> None:
     assert s["median"] <= 0.02
     assert s["p95"] <= 0.04
     assert s["link"] >= 0.95
+
+
+def test_without_the_refinement_the_point_is_the_cameras() -> None:
+    import dataclasses
+
+    sc = load_scenario("paper")
+    sc = dataclasses.replace(
+        sc, localization=dataclasses.replace(sc.localization, residual_refine=False)
+    )
+    trials = run_press_trials(5, "hand", sc, seed=1)
+    for t in trials:
+        assert t.point_link == t.camera_link
+        assert (t.point is None and t.camera_point is None) or np.array_equal(
+            t.point, t.camera_point
+        )

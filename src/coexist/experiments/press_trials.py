@@ -82,7 +82,8 @@ class PressTrial:
             point), world [m]; None when the camera gave no candidate.
         camera_link: its link.
         point: (3,) the refined point (depth image and residual), world [m]; the camera's
-            where the refinement found no surface point.
+            where the refinement found no surface point or the scenario does not refine
+            (``[localization] residual_refine = false``).
         point_link: its link.
         candidates: the camera's candidates (nearest first), where the refinement started.
         chosen: the index of the candidate that isolates the residual (-1: none).
@@ -497,7 +498,9 @@ class _Trials:
             iso = isolate_contact(Js, r, atol=FORCE_LEVER_TOL_M)
             chosen = iso.chosen
             cam_pt, cam_link = now[chosen], res.points[chosen].link
-            ref, _ = refine_camera_candidates(self.refiner, sc, s.q, r, res.points, now, chosen)
+            ref = None
+            if sc.localization.residual_refine:  # else a run keeps the camera's point
+                ref, _ = refine_camera_candidates(self.refiner, sc, s.q, r, res.points, now, chosen)
             pt, pt_link = (cam_pt, cam_link) if ref is None else (ref.position, ref.link)
         return PressTrial(
             link,
