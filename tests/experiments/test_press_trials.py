@@ -150,14 +150,26 @@ def test_bad_input() -> None:
 
 
 def test_a_link_of_several_meshes_is_drawn_from_all() -> None:
-    from coexist.experiments.press_trials import _joined
+    import dataclasses
+
+    from coexist.robot.description import LinkGeometry
     from coexist.robot.mesh import box
 
-    a, b = box([0.1, 0.1, 0.1]), box([0.2, 0.1, 0.1])
-    j = _joined([a, b])
-    assert j.area == pytest.approx(a.area + b.area)
-    np.testing.assert_array_equal(j.faces[len(a.faces) :], b.faces + len(a.vertices))
-    assert _joined([a]) is a
+    desc = load_description("lwr4p")
+    one = next(g for g in desc.geometry if g.link == "link4")
+    extra = np.eye(4)
+    extra[:3, 3] = [0.0, 0.0, 0.1]
+    part = box([0.2, 0.1, 0.1])
+    two = dataclasses.replace(desc, geometry=(*desc.geometry, LinkGeometry("link4", extra, part)))
+    robot = RobotModel(two, WorldConfig().base_pose())
+    pts = SideOnPoints(robot, make_cameras(load_scenario("paper"))[0])
+    # the points are drawn from the renderer's triangles of the link: both meshes, link frame
+    tris = pts.renderer.surface_triangles("link4")
+    assert len(tris) == len(one.mesh.faces) + len(part.faces)
+    np.testing.assert_array_equal(tris[-len(part.faces) :], part.transformed(extra).triangles)
+    assert not tris.flags.writeable
+    with pytest.raises(UnknownNameError, match="link9"):
+        pts.renderer.surface_triangles("link9")
 
 
 def test_too_few_placements_say_what_to_change() -> None:

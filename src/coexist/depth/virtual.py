@@ -377,6 +377,15 @@ class VirtualRenderer:
             for i, q in enumerate(checked)
         ]
 
+    def surface_triangles(self, link: str) -> np.ndarray:
+        """(F, 3, 3) the triangles of ``link``'s real (unpadded, full-resolution) surface, all
+        its meshes, in the link frame [m] (read-only)."""
+        if link not in self._surface_tris:
+            raise UnknownNameError("link", link, self.link_names)  # (with geometry)
+        view = self._surface_tris[link].view()
+        view.flags.writeable = False
+        return view
+
     def surface_point(
         self, q: np.ndarray, link: str, point: np.ndarray, pose: np.ndarray | None = None
     ) -> np.ndarray:

@@ -46,11 +46,11 @@ from coexist.experiments.runner import (
 )
 from coexist.observer import MomentumObserver, isolate_contact
 from coexist.robot import RobotModel
-from coexist.robot.mesh import TriMesh, face_normals
+from coexist.robot.mesh import triangle_normals
 from coexist.sim.pushers import Pusher, PusherSpec, Waypoint
 from coexist.sim.scenario import Scenario, load_scenario
 from coexist.sim.sensors import SimulatedKinect
-from coexist.sim.world import ContactTruth, World
+from coexist.sim.world import World, contact_centre
 
 # obstacle -> (MuJoCo shape, size [m]): a box touching with its 18 x 14 cm face, and a hand,
 # a capsule of radius 4 cm with 12 cm between its cap centres
@@ -151,15 +151,10 @@ class SideOnPoints:
         if not 0.0 < max_cos <= 1.0:
             raise InputError(f"max_cos must be in (0, 1], got {max_cos}")
         self.robot, self.camera, self.max_cos = robot, camera, float(max_cos)
-        # visibility on the full, unpadded meshes
+        # visibility on the full, unpadded meshes; the points drawn from the same surfaces
+        # (each link's triangles, all its meshes, in its frame)
         self.renderer = VirtualRenderer(robot, padding=0.0, cell=0.0)
-        desc = robot.description
-        # each link's real surface in its frame (a link of several meshes: all of them)
-        parts: dict[str, list[TriMesh]] = {}
-        for g in desc.geometry:
-            parts.setdefault(g.link, []).append(g.mesh.transformed(g.placement))
-        self.meshes = {k: _joined(v) for k, v in parts.items()}
-        self.normals = {k: face_normals(m) for k, m in self.meshes.items()}
+        self._normals: dict[str, np.ndarray] = {}
 
     def draw(
         self, q: np.ndarray, link: str, rng: np.random.Generator, tries: int = 60
@@ -167,24 +162,25 @@ class SideOnPoints:
         """Up to ``tries`` surface points of ``link`` at ``q`` [rad] (a random face, a random
         point of it), each yielded as (position (3,), outward normal (3,)) in the world [m]
         when the camera sees it side-on; the caller stops when one suits it."""
-        if link not in self.meshes:
-            raise UnknownNameError("link", link, self.meshes)
+        tris = self.renderer.surface_triangles(link)  # (names the links that have any)
+        normals = self._normals.get(link)
+        if normals is None:
+            normals = self._normals[link] = triangle_normals(tris)
         cam = self.camera
         w, h = cam.intrinsics.width, cam.intrinsics.height
         T = self.robot.link_pose(q, link)
-        m = self.meshes[link]
         img = self.renderer.render(q, cam)
         surface, surface_id = img.surface, img.surface_id
         assert surface is not None and surface_id is not None  # rendered with its surface
         k = self.renderer.link_index[link]
         for _ in range(tries):
-            f = rng.integers(len(m.faces))
+            f = rng.integers(len(tris))
             a, b = rng.random(2)
             if a + b > 1:
                 a, b = 1 - a, 1 - b
-            t = m.vertices[m.faces[f]]
+            t = tris[f]
             p = T[:3, :3] @ (t[0] + a * (t[1] - t[0]) + b * (t[2] - t[0])) + T[:3, 3]
-            n = T[:3, :3] @ self.normals[link][f]
+            n = T[:3, :3] @ normals[f]
             view = (p - cam.pose[:3, 3]) / np.linalg.norm(p - cam.pose[:3, 3])
             if abs(n @ view) > self.max_cos:
                 continue  # seen side-on, so an obstacle there is beside the link in the image
@@ -195,12 +191,6 @@ class SideOnPoints:
             if surface_id[v, u] != k or abs(surface[v, u] - uvz[2]) > 0.01:
                 continue  # that point of the link is hidden
             yield p, n
-
-
-def _centre(contacts: Sequence[ContactTruth]) -> np.ndarray:
-    """(3,) force-weighted mean of the contacts' positions [m]."""
-    w = np.array([norm(c.force) for c in contacts]) + 1e-12
-    return np.sum([wi * c.position for wi, c in zip(w, contacts, strict=True)], axis=0) / w.sum()
 
 
 def obstacle_fits(
@@ -227,19 +217,6 @@ def obstacle_fits(
     if centre[2] - bottom_m < 0.02:
         return False  # in the table
     return penetration() <= 0.005
-
-
-def _joined(meshes: Sequence[TriMesh]) -> TriMesh:
-    """One mesh of several (their faces re-indexed; the first alone as it is)."""
-    if len(meshes) == 1:
-        return meshes[0]
-    offsets = np.cumsum([0] + [len(m.vertices) for m in meshes[:-1]])
-    return TriMesh(
-        np.concatenate([m.vertices for m in meshes]),
-        np.concatenate([m.faces + o for m, o in zip(meshes, offsets, strict=True)]).astype(
-            np.int32
-        ),
-    )
 
 
 class _Press(Pusher):
@@ -477,8 +454,8 @@ class _Trials:
                 return None
             if not 0.5 * force_n <= norm(force) <= cap:
                 return None  # slid off (or held by its edge), or wedged
-            truth = _centre(cs)
-            regions = {k: _centre([c for c in cs if c.link == k]) for k in touched}
+            truth = contact_centre(cs)
+            regions = {k: contact_centre([c for c in cs if c.link == k]) for k in touched}
             tau_ext = w.external_torque()
             # each frame as the localisation knows its camera (the scenario's pose error)
             frames = [

@@ -76,7 +76,7 @@ from coexist.sim.noise import JointNoise
 from coexist.sim.pushers import LinkPusher, PusherSpec, Waypoint
 from coexist.sim.scenario import Scenario, check_duration
 from coexist.sim.sensors import KinectNoise, SimulatedKinect
-from coexist.sim.world import World, WorldConfig
+from coexist.sim.world import World, WorldConfig, contact_centre, contact_weights
 
 STATE_CODES = {s: i for i, s in enumerate(ControlState)}
 #: singular values of J_c^T below this [m] count as unobservable directions of the force
@@ -1040,10 +1040,8 @@ def _run_scenario(
             truth = world.contacts()
             f_true = np.sum([c.force for c in truth], axis=0) if truth else np.zeros(3)
             if truth:
-                w = np.array([norm(c.force) for c in truth]) + 1e-12
-                p_true = (
-                    np.sum([wi * c.position for wi, c in zip(w, truth, strict=True)], 0) / w.sum()
-                )
+                w = contact_weights(truth)
+                p_true = contact_centre(truth, w)
                 by_link: dict[str, float] = {}
                 for c, wi in zip(truth, w, strict=True):
                     by_link[c.link] = by_link.get(c.link, 0.0) + wi

@@ -314,7 +314,14 @@ def inertia_for_mass(mesh: TriMesh, mass: float) -> np.ndarray:
 
 def face_normals(mesh: TriMesh) -> np.ndarray:
     """(F, 3) outward unit face normals (zero for degenerate faces)."""
-    n = _face_cross(mesh)
+    return triangle_normals(mesh.vertices[mesh.faces])
+
+
+def triangle_normals(triangles: np.ndarray) -> np.ndarray:
+    """(F, 3) unit normals of (F, 3, 3) triangles, counter-clockwise seen from outside (zero
+    for degenerate ones)."""
+    t = triangles
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0])
     length = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 

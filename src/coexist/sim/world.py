@@ -113,6 +113,20 @@ class ContactTruth(NamedTuple):
     force: np.ndarray  # (3,) force on the robot, world frame [N]
 
 
+def contact_weights(contacts: Sequence[ContactTruth]) -> np.ndarray:
+    """(k,) each contact's force magnitude [N] (plus 1e-12: a weight for every contact)."""
+    return np.array([norm(c.force) for c in contacts]) + 1e-12
+
+
+def contact_centre(
+    contacts: Sequence[ContactTruth], weights: np.ndarray | None = None
+) -> np.ndarray:
+    """(3,) the force-weighted mean of the contacts' positions, world [m] (``weights``:
+    :func:`contact_weights` of them when already at hand)."""
+    w = contact_weights(contacts) if weights is None else weights
+    return np.sum([wi * c.position for wi, c in zip(w, contacts, strict=True)], 0) / w.sum()
+
+
 #: Collision bits: robot geoms collide with the world and obstacles (bit 0) but not with each
 #: other (adjacent link hulls overlap); obstacles use contype 1, conaffinity 3 (OBSTACLE_*).
 ROBOT_CONTYPE, ROBOT_CONAFFINITY = 2, 1
