@@ -217,7 +217,11 @@ def test_unknown_link_in_a_push_is_reported_with_the_valid_links():
 def test_refiner_residual_noise_comes_from_the_calibration_run():
     import numpy as np
 
-    from coexist.experiments.runner import DEFAULT_RESIDUAL_STD_NM, refiner_residual_std
+    from coexist.experiments.runner import (
+        DEFAULT_RESIDUAL_STD_NM,
+        RESIDUAL_STD_FLOOR_NM,
+        refiner_residual_std,
+    )
 
     std = np.array([0.05, 0.08, 0.035, 0.03, 0.018, 0.018, 0.016])  # [Nm]
     sc = parse_scenario({})
@@ -230,6 +234,8 @@ def test_refiner_residual_noise_comes_from_the_calibration_run():
     assert refiner_residual_std(given, std) == pytest.approx(0.3)
     per_joint = parse_scenario({"localization": {"refine_residual_std": list(std)}})
     np.testing.assert_allclose(refiner_residual_std(per_joint, None), std)
+    # noise-free sensors: the floor, not the calibration's near-zero spread
+    assert refiner_residual_std(sc, np.full(7, 1e-4)) == RESIDUAL_STD_FLOOR_NM
 
 
 def test_the_refiners_relink_margin_from_toml(tmp_path):

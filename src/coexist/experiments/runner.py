@@ -85,8 +85,12 @@ FORCE_LEVER_TOL_M = 0.02
 REFINE_FRESH_REL = 0.05
 #: the camera's nearest candidates the refiner starts from, each a prior of its own
 REFINE_PRIORS = 3
-#: lowest residual noise the refiner is given [Nm]
-RESIDUAL_STD_FLOOR_NM = 0.01
+#: lowest residual noise the refiner is given [Nm]: in contact the residual errs by more than
+#: its contact-free spread (its lag while the touch moves, the model at the contact), which
+#: noise-free joint sensors would put near 0. ``paper`` with every joint noise 0 (sigma_r 0.01
+#: from its calibration): 4.2 cm / 78 % link accuracy and a safe stop; at 0.05 Nm 0.92 cm /
+#: 95 % (docs/measurements.md); every built-in scenario calibrates over it (0.08-0.11 Nm)
+RESIDUAL_STD_FLOOR_NM = 0.05
 
 
 def prior_order(n: int, chosen: int, max_priors: int = REFINE_PRIORS) -> list[int]:
