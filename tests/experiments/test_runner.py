@@ -78,6 +78,21 @@ def test_light_push_on_link_3_is_relax_then_idle(relax_run):
     assert m["task.error_m_max_idle"] <= 0.001
 
 
+def test_the_residual_against_the_true_external_torque(relax_run):
+    # tau_ext_true: MuJoCo's contacts through the robot's Jacobians, what the residual
+    # estimates; 0 without a contact
+    out, m = relax_run
+    log = np.load(out / "log.npz")
+    f_true = np.linalg.norm(log["force_true"], axis=1)
+    tau = log["tau_ext_true"]
+    assert np.all(tau[f_true == 0] == 0.0)
+    assert np.all(np.linalg.norm(tau[f_true > 2.0], axis=1) > 0.1)
+    # measured 6.4 % (0.16 Nm): the joint velocity's noise, which reaches the residual
+    # through K_I M unfiltered, and its 20 ms lag as the hand presses and lets go
+    assert m["force.residual_rel_error_median"] < 0.12
+    assert 0.02 < m["force.residual_error_nm_median"] < 0.4
+
+
 def test_outputs_are_written(relax_run):
     out, m = relax_run
     saved = json.loads((out / "metrics.json").read_text())
@@ -92,6 +107,7 @@ def test_outputs_are_written(relax_run):
         "force.rel_error_median",
         "force.rel_error_true_point_median",
         "force.rel_error_full_rank_median",
+        "force.residual_rel_error_median",
         "task.error_m_max_idle",
         "task.error_m_max_relax",
         "states",
@@ -117,6 +133,7 @@ def test_outputs_are_written(relax_run):
         ("force_true", (n, 3)),
         ("force_true_point", (n, 3)),
         ("force_true_rank", (n,)),
+        ("tau_ext_true", (n, 7)),
         ("point_est", (n, 3)),
         ("point_true", (n, 3)),
         ("x", (n, 3)),

@@ -35,6 +35,11 @@ Keys (stable; units in the names):
   true contact (its main link and force-weighted point) with the same residual, on the same
   ticks: the share of the force error that no localisation removes (unobservable directions,
   the observer's lag and noise); null for logs without ``force_true_point``.
+- ``force.residual_error_nm_median``, ``force.residual_rel_error_median``: the force's
+  residual (``r_force``) against the true external joint torque ``sum J_c^T F`` of MuJoCo's
+  contacts (``tau_ext_true``), ``|r - tau_ext|`` [Nm] and relative, on the same ticks: the
+  share of the force error that is the observer's (its lag, the joint sensors' noise, the
+  model), before any contact point or Jacobian; null for logs without ``tau_ext_true``.
 - ``force.rel_error_full_rank_median``: ``force.rel_error_median`` over the ticks whose true
   contact Jacobian has full rank (3 observable force directions, as in the observer's
   validation on links 4-7), with ``force.full_rank_fraction`` the share of those ticks.
@@ -185,6 +190,13 @@ def compute_metrics(
         e_tp = np.linalg.norm(tp - log["force_true"][fsel], axis=1) / f_true[fsel]
         true_point_rel = list(e_tp[np.isfinite(e_tp)])
         full_rank_rel = list(frel[log["force_true_rank"][fsel] == 3])
+    res_err: list[float] = []
+    res_rel: list[float] = []
+    if "tau_ext_true" in log:  # logs from before it was recorded lack it
+        d_tau = np.linalg.norm(log["r_force"][fsel] - log["tau_ext_true"][fsel], axis=1)
+        n_tau = np.linalg.norm(log["tau_ext_true"][fsel], axis=1)
+        res_err = list(d_tau)
+        res_rel = list(d_tau[n_tau > 0] / n_tau[n_tau > 0])
     by_link: dict[str, float] = {}
     if "link_true" in log:
         links = np.asarray(log["link_true"])[fsel]
@@ -230,6 +242,8 @@ def compute_metrics(
         "force.rel_error_observable_median": med(obs_rel),
         "force.rel_error_eq5_median": med(eq5_rel),
         "force.rel_error_true_point_median": med(true_point_rel),
+        "force.residual_error_nm_median": med(res_err),
+        "force.residual_rel_error_median": med(res_rel),
         "force.rel_error_full_rank_median": med(full_rank_rel),
         "force.full_rank_fraction": (
             len(full_rank_rel) / int(fsel.sum()) if has_true_point and fsel.any() else None

@@ -884,6 +884,7 @@ def _run_scenario(
             else None
         )
         no_extra = np.zeros(model.n)
+        no_torque = np.zeros(model.n)  # the true external torque without a contact
         ctrl = _controller(sc, model, traj)
         nz = joint_noise(sc).sampler(model.n, sc.seed)
         loc_period = 1.0 / lc.rate_hz
@@ -1043,6 +1044,7 @@ def _run_scenario(
             world.command_velocity(out.dq)
             truth = world.contacts()
             f_true = np.sum([c.force for c in truth], axis=0) if truth else np.zeros(3)
+            tau_true = world.external_torque(truth) if truth else no_torque
             if truth:
                 w = contact_weights(truth)
                 p_true = contact_centre(truth, w)
@@ -1089,6 +1091,7 @@ def _run_scenario(
                 force_true=f_true,
                 force_true_point=f_true_point,
                 force_true_rank=rank_true,
+                tau_ext_true=tau_true,
                 force_obs_basis=basis,
                 cand_point=cand_point,
                 cand_link=np.array(cand_link),

@@ -502,11 +502,15 @@ class World:
             out.append(ContactTruth(str(link), other, c.pos.copy(), force))
         return out
 
-    def external_torque(self) -> np.ndarray:
-        """(n,) true external joint torque ``sum J_c^T F`` of all contacts on the robot [Nm]."""
+    def external_torque(self, contacts: Sequence[ContactTruth] | None = None) -> np.ndarray:
+        """(n,) true external joint torque ``sum J_c^T F`` of all contacts on the robot [Nm].
+
+        Args:
+            contacts: :meth:`contacts` of the current state, when the caller has them already.
+        """
         q = self._qpos
         tau = np.zeros(self.n)
-        for c in self.contacts():
+        for c in self.contacts() if contacts is None else contacts:
             tau += self.robot.contact_jacobian(q, c.link, c.position).T @ c.force
         return tau
 
