@@ -33,6 +33,7 @@ import coexist  # noqa: F401
 import numpy as np
 
 from coexist.control import ControllerConfig
+from coexist.experiments.metrics import BARS, meets_bar
 from coexist.experiments.run import run
 from coexist.robot import load_description
 from coexist.robot.model import RobotModel
@@ -55,13 +56,6 @@ ROBOTS: dict[str, dict[str, Any]] = {
         "observer": {"calibration_s": 4.0},
         "controller": {"max_acceleration": [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0]},
     },
-}
-# the issue's bars (issue 6, from the observer, localisation and controller issues)
-BARS = {
-    "localization.error_m_median": 0.02,
-    "localization.link_accuracy": 0.95,
-    "force.rel_error_median": 0.10,
-    "task.error_m_max_relax": 0.005,
 }
 # when each push leaves, touches, lets go and is back [s] (calibration runs before t = 0)
 PUSH_TIMES = ((0.5, 3.0, 6.0, 7.5), (8.5, 11.0, 13.0, 14.5))
@@ -294,26 +288,18 @@ def main() -> None:
             **{k: m[k] for k in BARS},
             "realtime_factor": m["timing.realtime_factor"],
         }
-        row["meets_bars"] = all(_meets(row, k) for k in BARS) and (
+        row["meets_bars"] = all(meets_bar(row, k) for k in BARS) and (
             relax and abort and row["false_alarms"] == 0
         )
         rows.append(row)
         print(_line(row), flush=True)
     (args.out / "summary.json").write_text(json.dumps(rows, indent=1))
     ok = sum(r["meets_bars"] for r in rows)
-    per_bar = ", ".join(f"{k} {sum(_meets(r, k) for r in rows)}" for k in BARS)
+    per_bar = ", ".join(f"{k} {sum(meets_bar(r, k) for r in rows)}" for k in BARS)
     print(
         f"{ok} of {len(rows)} scenarios meet every bar ({per_bar}); summary in "
         f"{args.out / 'summary.json'}"
     )
-
-
-def _meets(row: dict[str, Any], key: str) -> bool:
-    """Whether ``row`` meets the bar of metric ``key`` (a missing or NaN value does not)."""
-    v = row.get(key)
-    if v is None or not math.isfinite(v):
-        return False
-    return v >= BARS[key] if key == "localization.link_accuracy" else v <= BARS[key]
 
 
 def _camera_azimuth_deg(sc: dict[str, Any]) -> float:

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from coexist._paths import output_file
-from coexist.errors import CoexistError
+from coexist.errors import CoexistError, ConfigError
 
 if TYPE_CHECKING:
     import numpy as np
@@ -215,6 +215,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from coexist.experiments.run import run
 
     progress = True if args.progress else None  # else: shown on a terminal only
+    if args.seeds is not None:
+        return _run_seeds(args, progress)
     metrics = run(
         args.scenario, args.out, seed=args.seed, duration=args.duration, progress=progress
     )
@@ -234,6 +236,47 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         return 130  # a shell's code for an interrupted command
     return 0
+
+
+def _run_seeds(args: argparse.Namespace, progress: bool | None) -> int:
+    from coexist.experiments.run import SUMMARY_KEYS, parse_seeds, run_seeds
+
+    if args.seed is not None:
+        raise ConfigError("give --seed or --seeds, not both")
+    summary = run_seeds(
+        args.scenario,
+        args.out,
+        parse_seeds(args.seeds),
+        duration=args.duration,
+        progress=progress,
+    )
+    for r in summary["runs"]:
+        met = (
+            "every bar"
+            if r["meets_every_bar"]
+            else "misses " + ", ".join(k for k, ok in r["bars_met"].items() if not ok)
+        )
+        print(f"seed {r['seed']}: {' -> '.join(r['states'])}; {met}")
+    print(f"{'':32s} {'min':>9s} {'median':>9s} {'max':>9s}  seeds at the bar")
+    for k in SUMMARY_KEYS:
+        sp = summary["spread"][k]
+        cells = " ".join(
+            "      n/a" if sp[x] is None else f"{sp[x]:9.4g}" for x in ("min", "median", "max")
+        )
+        at = (
+            f"  {sp['seeds_meeting_bar']} of {len(summary['runs'])}"
+            if "seeds_meeting_bar" in sp
+            else ""
+        )
+        print(f"{k:32s} {cells}{at}")
+    n = len(summary["runs"])
+    print(
+        f"{summary['seeds_meeting_every_bar']} of {n} seeds meet every bar; the same state "
+        f"sequence in all: {'yes' if summary['same_state_sequence'] else 'no'}"
+    )
+    print(f"wrote {args.out}/seed_N/ (one run each) and {args.out}/summary.json")
+    stopped = any("stopped_at_s" in r for r in summary["runs"])
+    return 130 if stopped else 0
 
 
 def _read_joint_positions(
@@ -598,6 +641,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("scenario", help="a built-in name (paper, ...) or a TOML file")
     r.add_argument("--out", required=True, help="output folder")
     r.add_argument("--seed", type=int, help="override the scenario's seed")
+    r.add_argument(
+        "--seeds",
+        help="run once per seed ('0-4', '0,3,7') into OUT/seed_N, with OUT/summary.json: the "
+        "metrics' min/median/max and the bars met over the seeds",
+    )
     r.add_argument("--duration", type=float, help="simulate only this long [s]")
     r.add_argument(
         "--progress",

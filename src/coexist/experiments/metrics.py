@@ -80,6 +80,33 @@ from coexist.control.contact_controller import ControlState
 
 STATES = list(ControlState)
 
+#: the bars of the paper's experiment (issue 6, from the observer, localisation and controller
+#: issues): upper bounds, except ``localization.link_accuracy``, a lower one
+BARS: dict[str, float] = {
+    "localization.error_m_median": 0.02,
+    "localization.link_accuracy": 0.95,
+    "force.rel_error_median": 0.10,
+    "task.error_m_max_relax": 0.005,
+}
+_LOWER_BOUNDS = frozenset({"localization.link_accuracy"})
+
+
+def meets_bar(metrics: dict[str, Any], key: str) -> bool:
+    """Whether ``metrics[key]`` meets its bar in :data:`BARS` (a missing, null or NaN value
+    does not)."""
+    v = metrics.get(key)
+    if v is None or not np.isfinite(v):
+        return False
+    return bool(v >= BARS[key] if key in _LOWER_BOUNDS else v <= BARS[key])
+
+
+def bars_met(metrics: dict[str, Any]) -> dict[str, bool]:
+    """Each bar of :data:`BARS`, and ``detection.false_alarms`` 0, met or not."""
+    met = {key: meets_bar(metrics, key) for key in BARS}
+    met["detection.false_alarms"] = metrics.get("detection.false_alarms") == 0
+    return met
+
+
 #: change of a joint's command [rad/s] into and out of a control period over which a reversal
 #: counts in ``control.chatter_ticks``
 CHATTER_RAD_S = 0.5

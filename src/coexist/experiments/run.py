@@ -1,15 +1,19 @@
-"""``coexist run``: simulate a scenario and write metrics, the log, Fig. 5 and snapshots."""
+"""``coexist run``: simulate a scenario and write metrics, the log, Fig. 5 and snapshots; with
+several seeds, one folder per seed and a summary over them."""
 
 from __future__ import annotations
 
 import json
+import math
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from coexist._paths import output_dir
-from coexist.experiments.metrics import compute_metrics
+from coexist.errors import ConfigError
+from coexist.experiments.metrics import BARS, bars_met, compute_metrics
 from coexist.experiments.plots import plot_fig5, plot_snapshots
 from coexist.experiments.runner import RunResult, StopSignal, make_cameras, run_scenario
 from coexist.sim.scenario import Scenario, check_duration, load_scenario
@@ -67,3 +71,106 @@ def run(
     folder = output_dir(out)
     res = run_scenario(sc, duration=duration, progress=progress, stop=stop)
     return write_outputs(res, folder)
+
+
+#: the metrics a multi-seed summary gives per seed and as min / median / max over the seeds
+SUMMARY_KEYS = (
+    *BARS,
+    "detection.false_alarms",
+    "detection.missed",
+    "force.residual_rel_error_median",
+    "timing.realtime_factor",
+)
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Seeds from ``"0-4"`` (a range, both ends included), ``"0,3,7"`` or a mix (``"0-2,9"``).
+
+    Raises:
+        ConfigError: an empty or malformed list, a descending range, a negative or repeated
+            seed.
+    """
+    seeds: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        lo, sep, hi = part.partition("-")
+        try:
+            a = int(lo)
+            b = int(hi) if sep else a
+        except ValueError:
+            raise ConfigError(
+                f"seeds: {text!r} is not a list of seeds (e.g. '0-4', '0,3,7', '0-2,9')"
+            ) from None
+        if a < 0 or b < a:
+            raise ConfigError(f"seeds: {part!r} must be a seed >= 0 or a range 'a-b' with a <= b")
+        seeds.extend(range(a, b + 1))
+    if len(set(seeds)) != len(seeds):
+        raise ConfigError(f"seeds: {text!r} repeats a seed")
+    return seeds
+
+
+def run_seeds(
+    scenario: str | Path | Scenario,
+    out: str | Path,
+    seeds: Sequence[int],
+    duration: float | None = None,
+    progress: bool | None = None,
+    stop: StopSignal | None = None,
+) -> dict[str, Any]:
+    """:func:`run` once per seed into ``out/seed_N``, and ``out/summary.json`` over them.
+
+    The closed loop is chaotic at the contacts (a last-bit change grows into another
+    trajectory), so a scenario's metrics are a spread over seeds more than a figure; the summary
+    gives, per seed, the state sequence, the :data:`SUMMARY_KEYS` and which bars
+    (:func:`~coexist.experiments.metrics.bars_met`) it meets, and over the seeds each key's
+    min / median / max and how many seeds meet its bar.
+
+    A run stopped early (``stop``, Ctrl-C) ends the series; the summary holds the seeds run.
+
+    Raises:
+        ConfigError: a bad scenario, an empty ``seeds``, a bad ``duration`` [s].
+        InputError: ``out`` is a file or cannot be made.
+    """
+    if not seeds:
+        raise ConfigError("seeds: give at least one seed")
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    folder = output_dir(out)
+    rows: list[dict[str, Any]] = []
+    for seed in seeds:
+        m = run(
+            sc, folder / f"seed_{seed}", seed=seed, duration=duration, progress=progress, stop=stop
+        )
+        met = bars_met(m)
+        rows.append(
+            {
+                "seed": seed,
+                "states": [c["state"] for c in m["states"]],
+                **{k: m.get(k) for k in SUMMARY_KEYS},
+                "bars_met": met,
+                "meets_every_bar": all(met.values()),
+                **({"stopped_at_s": m["stopped_at_s"]} if "stopped_at_s" in m else {}),
+            }
+        )
+        if "stopped_at_s" in m:
+            break
+    spread: dict[str, dict[str, float | int | None]] = {}
+    for k in SUMMARY_KEYS:
+        vals = [float(r[k]) for r in rows if r[k] is not None and math.isfinite(r[k])]
+        spread[k] = {
+            "min": min(vals) if vals else None,
+            "median": float(np.median(vals)) if vals else None,
+            "max": max(vals) if vals else None,
+        }
+        if k in BARS or k == "detection.false_alarms":
+            spread[k]["seeds_meeting_bar"] = sum(r["bars_met"][k] for r in rows)
+    summary = {
+        "scenario": sc.name,
+        "seeds": [r["seed"] for r in rows],
+        "bars": {**BARS, "detection.false_alarms": 0},
+        "seeds_meeting_every_bar": sum(r["meets_every_bar"] for r in rows),
+        "same_state_sequence": all(r["states"] == rows[0]["states"] for r in rows),
+        "spread": spread,
+        "runs": rows,
+    }
+    (folder / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary

@@ -1,0 +1,102 @@
+"""``coexist run --seeds``: one run per seed and a summary over them; the bars."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from test_runner import _push, _scenario
+
+from coexist.cli import main
+from coexist.errors import ConfigError
+from coexist.experiments.metrics import BARS, bars_met, meets_bar
+from coexist.experiments.run import SUMMARY_KEYS, parse_seeds, run_seeds
+
+
+def test_parse_seeds():
+    assert parse_seeds("0-4") == [0, 1, 2, 3, 4]
+    assert parse_seeds("3") == [3]
+    assert parse_seeds("0, 3,7") == [0, 3, 7]
+    assert parse_seeds("0-2,9") == [0, 1, 2, 9]
+    for bad, match in (
+        ("", "not a list of seeds"),
+        ("a-b", "not a list of seeds"),
+        ("4-2", "a <= b"),
+        ("-1", "not a list of seeds"),
+        ("0-2,2", "repeats a seed"),
+    ):
+        with pytest.raises(ConfigError, match=match):
+            parse_seeds(bad)
+
+
+def test_bars():
+    good = {
+        "localization.error_m_median": 0.01,
+        "localization.link_accuracy": 0.97,
+        "force.rel_error_median": 0.08,
+        "task.error_m_max_relax": 0.001,
+        "detection.false_alarms": 0,
+    }
+    assert all(bars_met(good).values())
+    # link accuracy is a lower bound, the others upper ones; at the bar meets it
+    assert not meets_bar({**good, "localization.link_accuracy": 0.94}, "localization.link_accuracy")
+    assert meets_bar({**good, "force.rel_error_median": 0.10}, "force.rel_error_median")
+    assert not meets_bar({**good, "force.rel_error_median": 0.11}, "force.rel_error_median")
+    # a missing, null or NaN figure does not meet its bar (a run without a relax has no
+    # task.error_m_max_relax: not a pass)
+    for v in (None, math.nan):
+        assert not meets_bar({**good, "task.error_m_max_relax": v}, "task.error_m_max_relax")
+    assert not meets_bar({}, "localization.error_m_median")
+    assert not bars_met({**good, "detection.false_alarms": 1})["detection.false_alarms"]
+    assert set(bars_met(good)) == {*BARS, "detection.false_alarms"}
+
+
+@pytest.fixture(scope="module")
+def two_seeds(tmp_path_factory):
+    out = tmp_path_factory.mktemp("seeds")
+    sc = _scenario([_push("link4", 2.0, 3.5, 12.0)], 5.0)
+    return out, run_seeds(sc, out, [3, 5], progress=False)
+
+
+def test_one_run_per_seed_and_a_summary(two_seeds):
+    out, summary = two_seeds
+    assert summary["seeds"] == [3, 5]
+    assert json.loads((out / "summary.json").read_text()) == summary
+    per_seed = []
+    for seed, row in zip((3, 5), summary["runs"], strict=True):
+        m = json.loads((out / f"seed_{seed}" / "metrics.json").read_text())
+        assert m["seed"] == seed and (out / f"seed_{seed}" / "log.npz").is_file()
+        assert row["states"] == [c["state"] for c in m["states"]]
+        assert row["states"][:2] == ["idle", "relax"]  # a 12 N push relaxes
+        for k in SUMMARY_KEYS:
+            assert row[k] == m.get(k), k
+        assert row["bars_met"] == bars_met(m)
+        per_seed.append(m)
+    # two seeds, two noise draws: the runs differ
+    assert per_seed[0]["localization.error_m_median"] != per_seed[1]["localization.error_m_median"]
+    for k in SUMMARY_KEYS:
+        vals = [m[k] for m in per_seed if m.get(k) is not None]
+        sp = summary["spread"][k]
+        assert (sp["min"], sp["max"]) == (min(vals), max(vals)), k
+        assert sp["median"] == pytest.approx(float(np.median(vals))), k
+        if k in BARS:
+            assert sp["seeds_meeting_bar"] == sum(meets_bar(m, k) for m in per_seed)
+    every = sum(all(bars_met(m).values()) for m in per_seed)
+    assert summary["seeds_meeting_every_bar"] == every
+    assert summary["same_state_sequence"] == (
+        summary["runs"][0]["states"] == summary["runs"][1]["states"]
+    )
+
+
+def test_cli_refuses_seed_and_seeds_together(tmp_path, capsys):
+    code = main(["run", "paper", "--out", str(tmp_path), "--seed", "1", "--seeds", "0-1"])
+    assert code == 2
+    assert "give --seed or --seeds, not both" in capsys.readouterr().err
+    code = main(["run", "paper", "--out", str(tmp_path), "--seeds", "2-1"])
+    assert code == 2
+    assert "a <= b" in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # refused before anything ran
+    with pytest.raises(ConfigError, match="at least one seed"):
+        run_seeds("paper", tmp_path, [])
