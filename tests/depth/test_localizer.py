@@ -383,6 +383,12 @@ def test_multi_rate_multi_camera_and_several_contacts(scene: Scene) -> None:
     for a, b in zip(both.points, first.points, strict=True):
         np.testing.assert_allclose(a.position, b.position, atol=1e-9)
     assert {p.camera for p in both.points} == {scene.cam.name}  # the first of equals is kept
+    # ... and holds the copy's candidate in its fused ones: where else it was seen
+    for a, b in zip(both.points, first.points, strict=True):
+        copies = [f for f in a.fused if f.camera == "copy"]
+        assert len(copies) == 1 and copies[0].link == a.link
+        np.testing.assert_allclose(copies[0].position, b.position, atol=1e-9)
+        assert {f.camera for f in b.fused} <= {scene.cam.name}  # one camera: its own regions
     assert cam2.name == "kinect2"
     # Remark 1: every under-threshold region is a point, sorted by distance
     d = [p.distance for p in first.points]

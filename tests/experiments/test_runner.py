@@ -605,20 +605,39 @@ def test_a_relax_push_near_the_shoulder_keeps_the_panda_on_its_task():
 
 
 def test_the_normal_prior_waits_for_the_camera_to_see_the_touch():
-    from types import SimpleNamespace
 
     from coexist.experiments.runner import camera_saw_touch
 
     point = np.array([0.3, 0.0, 0.5])
     cands = [point + [0.0, 0.02, 0.0], point + [0.0, 0.0, 0.10]]
-    seen = [SimpleNamespace(distance=0.005), SimpleNamespace(distance=0.0)]
-    assert camera_saw_touch(point, cands, seen, 0.03)  # 2 cm from a candidate the hand reached
-    assert not camera_saw_touch(point, cands, seen, 0.015)  # the near one is 2 cm away
+    assert camera_saw_touch(point, cands, [0.005, 0.0], 0.03)  # 2 cm from a reached candidate
+    assert not camera_saw_touch(point, cands, [0.005, 0.0], 0.015)  # the near one is 2 cm away
     # the camera's nearest obstacle 8 cm off the arm at the near candidate: a hidden touch
-    far = [SimpleNamespace(distance=0.08), SimpleNamespace(distance=0.0)]
-    assert not camera_saw_touch(point, cands, far, 0.03)
-    assert camera_saw_touch(point, cands, far, 0.0)  # 0: the prior everywhere
+    assert not camera_saw_touch(point, cands, [0.08, 0.0], 0.03)
+    assert camera_saw_touch(point, cands, [0.08, 0.0], 0.0)  # 0: the prior everywhere
     assert not camera_saw_touch(point, [], [], 0.03)
+
+
+def test_every_cameras_candidates_count_for_the_prior():
+    # two cameras see one touch of link 4: the fused candidate is the second camera's, 4 cm
+    # off the refined point, the first camera's (fused into it) 1 cm off: the camera saw it
+    from types import SimpleNamespace
+
+    from coexist.experiments.runner import _to_link, camera_saw_touch, seen_candidates
+    from coexist.robot import load_robot
+
+    lwr_model = load_robot("lwr4p")
+    q = np.array([0.0, 0.5, 0.0, -1.5, 0.0, 0.9, 0.0])
+    touch = lwr_model.link_pose(q, "link4")[:3, 3] + [0.0, 0.05, 0.0]
+    near, far = touch + [0.01, 0.0, 0.0], touch + [0.0, 0.0, 0.04]
+    first = SimpleNamespace(link="link4", position=near, distance=0.0, fused=())
+    kept = SimpleNamespace(link="link4", position=far, distance=0.0, fused=(first,))
+    fused_local = [[_to_link(lwr_model, q, "link4", near)]]
+    positions, distances = seen_candidates(lwr_model, q, [kept], [far], fused_local)
+    np.testing.assert_allclose(positions[1], near, atol=1e-12)
+    assert distances == [0.0, 0.0]
+    assert camera_saw_touch(touch, positions, distances, 0.03)
+    assert not camera_saw_touch(touch, [far], [0.0], 0.03)  # the fused candidate alone
 
 
 def test_prepare_run_makes_what_a_run_starts_from() -> None:

@@ -17,7 +17,7 @@ an obstacle gives one point (its nearest pixel). Candidates of different links t
 nearest distance (the obstacle inside both links' padding) are told apart with a finer padding
 (``tie_padding``). Several cameras (Remark 3): the candidates of
 all cameras are fused: points on the same link within ``fuse_radius`` of each other are one
-contact, the one of smallest distance kept.
+contact, the one of smallest distance kept (the others in its ``fused``).
 
 "No contact point" is a result, not an error: :class:`Localization` with ``points == ()``,
 ``min_distance == inf`` and ``status`` saying why (no obstacle near the candidate links, no
@@ -30,7 +30,7 @@ import time
 import types
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -76,6 +76,9 @@ class ContactPoint:
             occlusion rule gives it [m].
         robot_position: (3,) the padded-surface point of the pixel, back-projected [m] (eq. 9).
         jacobian: (3, n) contact Jacobian ``J_c`` at ``position`` (eq. 10) [m/rad].
+        fused: the candidates of the same link within ``fuse_radius`` that were fused into
+            this one (another camera's view of the same contact, Remark 3, or another region
+            of this camera's): where else the cameras saw the obstacle reach the link.
     """
 
     link: str
@@ -88,6 +91,7 @@ class ContactPoint:
     obstacle_position: np.ndarray  # (3,) [m]
     robot_position: np.ndarray  # (3,) [m]
     jacobian: np.ndarray  # (3, n)
+    fused: tuple[ContactPoint, ...] = ()
 
 
 class StageTimings(NamedTuple):
@@ -633,11 +637,18 @@ class ContactLocalizer:
             return self._tie_class(c), c.link != winner, c.direct_distance
 
         for c in sorted(candidates, key=key):
-            if any(
-                k.link == c.link and norm(k.position - c.position) < self.fuse_radius for k in kept
-            ):
-                continue
-            kept.append(c)
+            into = next(
+                (
+                    i
+                    for i, k in enumerate(kept)
+                    if k.link == c.link and norm(k.position - c.position) < self.fuse_radius
+                ),
+                None,
+            )
+            if into is None:
+                kept.append(c)
+            else:  # one contact: the kept candidate remembers where else it was seen
+                kept[into] = replace(kept[into], fused=(*kept[into].fused, c, *c.fused))
         return tuple(kept)
 
 

@@ -113,17 +113,36 @@ def _candidate_distances(
 
 
 def camera_saw_touch(
-    point: np.ndarray, candidates: Sequence[np.ndarray], points: Sequence[ContactPoint], gap: float
+    point: np.ndarray, positions: Sequence[np.ndarray], distances: Sequence[float], gap: float
 ) -> bool:
-    """Whether one camera candidate (its position now (3,) [m] and its ``ContactPoint``) lies
-    within ``gap`` [m] of ``point`` and had the obstacle within ``gap`` of the arm there
-    (depth-space distance): the camera saw the touch at the point. ``gap`` 0: always True."""
+    """Whether one camera candidate (its position now (3,) [m] and its depth-space distance
+    [m]) lies within ``gap`` [m] of ``point`` and had the obstacle within ``gap`` of the arm
+    there: a camera saw the touch at the point. ``gap`` 0: always True. The candidates are
+    every camera's (:func:`seen_candidates`): with two cameras the fused candidate of a link
+    may be the one that sees the touch from further off."""
     if gap <= 0.0:
         return True
     return any(
-        p.distance <= gap and norm(point - x) <= gap
-        for p, x in zip(points, candidates, strict=True)
+        d <= gap and norm(point - x) <= gap for x, d in zip(positions, distances, strict=True)
     )
+
+
+def seen_candidates(
+    model: RobotModel,
+    q: np.ndarray,
+    points: Sequence[ContactPoint],
+    now: Sequence[np.ndarray],
+    fused_local: Sequence[Sequence[np.ndarray]],
+) -> tuple[list[np.ndarray], list[float]]:
+    """Every camera candidate at ``q`` [rad]: ``points`` (at ``now``, (3,) each [m]) and the
+    candidates fused into each (``ContactPoint.fused``, at ``fused_local``: their positions in
+    their link's frame [m]), with their depth-space distances [m]."""
+    positions, distances = list(now), [p.distance for p in points]
+    for p, local in zip(points, fused_local, strict=True):
+        for f, x in zip(p.fused, local, strict=True):
+            positions.append(_to_world(model, q, f.link, x))
+            distances.append(f.distance)
+    return positions, distances
 
 
 def camera_prior_costs(
@@ -897,6 +916,7 @@ def _run_scenario(
         last_points: tuple[Any, ...] = ()
         last_point_t: float | None = None
         last_local: list[np.ndarray] = []
+        last_fused_local: list[list[np.ndarray]] = []  # their fused candidates, link frames
         stay_link: str | None = None  # the refined link of the contact going on ...
         stay_local = np.zeros(3)  # ... and its point there, in that link's frame [m]
         switch_test = make_switch_test(sc)
@@ -937,12 +957,17 @@ def _run_scenario(
             if loc is not None:
                 contact_ms.append(loc.timings.total * 1e3)
             if not (d.detected or lc.when == "always"):
-                last_points, last_local = (), []  # nothing stale once the contact is over
+                # nothing stale once the contact is over
+                last_points, last_local, last_fused_local = (), [], []
             else:
                 if job is not None and loc is not None and job_detected and loc.points:
                     last_points, last_point_t = loc.points, job.t
                     # material points of their links: they follow the arm until the next ones
                     last_local = [_to_link(model, loc.q, p.link, p.position) for p in loc.points]
+                    last_fused_local = [
+                        [_to_link(model, loc.q, f.link, f.position) for f in p.fused]
+                        for p in loc.points
+                    ]
                 if s.t + 1e-9 >= next_loc and worker.has_frames:
                     next_loc += loc_period * max(1, int((s.t - next_loc) / loc_period) + 1)
                     worker.submit(s.t, s.q)
@@ -1021,7 +1046,11 @@ def _run_scenario(
                 if (
                     complete
                     and normal is not None
-                    and camera_saw_touch(c_pos, now, last_points, sc.observer.force_prior_gap)
+                    and camera_saw_touch(
+                        c_pos,
+                        *seen_candidates(model, s.q, last_points, now, last_fused_local),
+                        sc.observer.force_prior_gap,
+                    )
                 ):  # the part eq. 5 cannot see, from the surface normal
                     force_eq5 = est.force
                     est = complete_along_normal(est, normal)
