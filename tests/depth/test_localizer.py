@@ -383,12 +383,14 @@ def test_multi_rate_multi_camera_and_several_contacts(scene: Scene) -> None:
     for a, b in zip(both.points, first.points, strict=True):
         np.testing.assert_allclose(a.position, b.position, atol=1e-9)
     assert {p.camera for p in both.points} == {scene.cam.name}  # the first of equals is kept
-    # ... and holds the copy's candidate in its fused ones: where else it was seen
+    # ... and holds the copy's candidates in its fused ones, where else it was seen: the copy
+    # of itself and of the regions of its link it took in (one camera: its own regions)
     for a, b in zip(both.points, first.points, strict=True):
-        copies = [f for f in a.fused if f.camera == "copy"]
-        assert len(copies) == 1 and copies[0].link == a.link
-        np.testing.assert_allclose(copies[0].position, b.position, atol=1e-9)
-        assert {f.camera for f in b.fused} <= {scene.cam.name}  # one camera: its own regions
+        assert {f.camera for f in b.fused} <= {scene.cam.name}
+        copies = sorted(tuple(f.position) for f in a.fused if f.camera == "copy")
+        expected = sorted(tuple(x.position) for x in (b, *b.fused))
+        np.testing.assert_allclose(copies, expected, atol=1e-9)
+        assert all(f.link == a.link for f in a.fused)
     assert cam2.name == "kinect2"
     # Remark 1: every under-threshold region is a point, sorted by distance
     d = [p.distance for p in first.points]
