@@ -100,3 +100,18 @@ def test_cli_refuses_seed_and_seeds_together(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # refused before anything ran
     with pytest.raises(ConfigError, match="at least one seed"):
         run_seeds("paper", tmp_path, [])
+
+
+def test_cli_runs_the_seeds_and_prints_the_spread(tmp_path, capsys):
+    # a built-in name, half a second after its calibration, two seeds
+    code = main(["run", "paper", "--out", str(tmp_path), "--seeds", "0-1", "--duration", "0.5"])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "seed 0: idle;" in text and "seed 1: idle;" in text
+    assert "localization.error_m_median" in text and "timing.realtime_factor" in text
+    assert "of 2 seeds meet every bar; the same state sequence in all: yes" in text
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["seeds"] == [0, 1] and summary["same_state_sequence"]
+    # no touch in half a second: no localisation figures, so no bar of theirs is met
+    assert summary["seeds_meeting_every_bar"] == 0
+    assert summary["spread"]["localization.error_m_median"]["min"] is None
