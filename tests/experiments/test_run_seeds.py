@@ -100,6 +100,9 @@ def test_cli_refuses_seed_and_seeds_together(tmp_path, capsys):
     assert not any(tmp_path.iterdir())  # refused before anything ran
     with pytest.raises(ConfigError, match="at least one seed"):
         run_seeds("paper", tmp_path, [])
+    with pytest.raises(ConfigError, match="duration"):
+        run_seeds("paper", tmp_path / "new", [0], duration=-1.0)
+    assert not (tmp_path / "new").exists()
 
 
 def test_cli_runs_the_seeds_and_prints_the_spread(tmp_path, capsys):

@@ -133,6 +133,8 @@ def run_seeds(
     """
     if not seeds:
         raise ConfigError("seeds: give at least one seed")
+    if duration is not None:  # refused before a folder is made
+        duration = check_duration(duration)
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
     folder = output_dir(out)
     rows: list[dict[str, Any]] = []
