@@ -145,6 +145,15 @@ def test_force_on_full_rank_contacts(paper):
     assert 0.2 < m["force.full_rank_fraction"] < 0.8
 
 
+def test_the_residual_is_at_its_noise_floor(paper):
+    # the force's residual against MuJoCo's true contact torque (tau_ext_true): measured 0.20
+    # Nm / 4.5 % (seeds 0-4: 3.8-4.5 %), the joint velocity's noise through K_I M, the same
+    # 0.17-0.19 Nm in every touch (docs/measurements.md, 2026-12-25)
+    _, m, _ = paper
+    assert m["force.residual_error_nm_median"] < 0.3
+    assert m["force.residual_rel_error_median"] < 0.08
+
+
 def test_refinement_beats_the_cameras_point(paper):
     # the residual refinement against the depth-space point alone, on the same ticks
     _, m, _ = paper
