@@ -88,23 +88,24 @@ BARS: dict[str, float] = {
     "force.rel_error_median": 0.10,
     "task.error_m_max_relax": 0.005,
 }
+#: the bars of a run: :data:`BARS` and no false alarm (an upper bound of 0)
+RUN_BARS: dict[str, float] = {**BARS, "detection.false_alarms": 0}
 _LOWER_BOUNDS = frozenset({"localization.link_accuracy"})
 
 
 def meets_bar(metrics: dict[str, Any], key: str) -> bool:
-    """Whether ``metrics[key]`` meets its bar in :data:`BARS` (a missing, null or NaN value
+    """Whether ``metrics[key]`` meets its bar in :data:`RUN_BARS` (a missing, null or NaN value
     does not)."""
     v = metrics.get(key)
     if v is None or not np.isfinite(v):
         return False
-    return bool(v >= BARS[key] if key in _LOWER_BOUNDS else v <= BARS[key])
+    bar = RUN_BARS[key]
+    return bool(v >= bar if key in _LOWER_BOUNDS else v <= bar)
 
 
 def bars_met(metrics: dict[str, Any]) -> dict[str, bool]:
-    """Each bar of :data:`BARS`, and ``detection.false_alarms`` 0, met or not."""
-    met = {key: meets_bar(metrics, key) for key in BARS}
-    met["detection.false_alarms"] = metrics.get("detection.false_alarms") == 0
-    return met
+    """Each bar of :data:`RUN_BARS` met or not."""
+    return {key: meets_bar(metrics, key) for key in RUN_BARS}
 
 
 #: change of a joint's command [rad/s] into and out of a control period over which a reversal

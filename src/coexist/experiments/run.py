@@ -13,7 +13,7 @@ import numpy as np
 
 from coexist._paths import output_dir
 from coexist.errors import ConfigError
-from coexist.experiments.metrics import BARS, bars_met, compute_metrics
+from coexist.experiments.metrics import RUN_BARS, bars_met, compute_metrics
 from coexist.experiments.plots import plot_fig5, plot_snapshots
 from coexist.experiments.runner import RunResult, StopSignal, make_cameras, run_scenario
 from coexist.sim.scenario import Scenario, check_duration, load_scenario
@@ -75,8 +75,7 @@ def run(
 
 #: the metrics a multi-seed summary gives per seed and as min / median / max over the seeds
 SUMMARY_KEYS = (
-    *BARS,
-    "detection.false_alarms",
+    *RUN_BARS,
     "detection.missed",
     "force.residual_rel_error_median",
     "timing.realtime_factor",
@@ -163,12 +162,12 @@ def run_seeds(
             "median": float(np.median(vals)) if vals else None,
             "max": max(vals) if vals else None,
         }
-        if k in BARS or k == "detection.false_alarms":
+        if k in RUN_BARS:
             spread[k]["seeds_meeting_bar"] = sum(r["bars_met"][k] for r in rows)
     summary = {
         "scenario": sc.name,
         "seeds": [r["seed"] for r in rows],
-        "bars": {**BARS, "detection.false_alarms": 0},
+        "bars": RUN_BARS,
         "seeds_meeting_every_bar": sum(r["meets_every_bar"] for r in rows),
         "same_state_sequence": all(r["states"] == rows[0]["states"] for r in rows),
         "spread": spread,
