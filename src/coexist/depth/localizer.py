@@ -648,7 +648,7 @@ class ContactLocalizer:
             if into is None:
                 kept.append(c)
             else:  # one contact: the kept candidate remembers where else it was seen
-                kept[into] = replace(kept[into], fused=(*kept[into].fused, c, *c.fused))
+                kept[into] = replace(kept[into], fused=(*kept[into].fused, c))
         return tuple(kept)
 
 
