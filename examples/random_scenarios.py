@@ -286,6 +286,7 @@ def main() -> None:
             "false_alarms": m["detection.false_alarms"],
             "missed": m["detection.missed"],
             **{k: m[k] for k in BARS},
+            "localization.link_accuracy": m["localization.link_accuracy"],  # every tick
             "realtime_factor": m["timing.realtime_factor"],
         }
         row["meets_bars"] = all(meets_bar(row, k) for k in BARS) and (
@@ -319,7 +320,8 @@ def _line(r: dict[str, Any]) -> str:
         f"{'y' if r['abort_in_strong_push'] else 'n'} (true force over f_abort "
         f"{r['strong_push_over_f_abort_s']:.2f} s)  fa {r['false_alarms']} missed "
         f"{r['missed']}  loc {f('localization.error_m_median', 100, '5.2f')} cm  link "
-        f"{f('localization.link_accuracy', 100, '5.1f')} %  force "
+        f"{f('localization.link_accuracy_candidates', 100, '5.1f')} % (every tick "
+        f"{f('localization.link_accuracy', 100, '5.1f')} %)  force "
         f"{f('force.rel_error_median', 100, '5.1f')} %  relax task "
         f"{f('task.error_m_max_relax', 1e3, '5.2f')} mm  RTF {r['realtime_factor']:.2f}"
         f"  {'MEETS' if r['meets_bars'] else ''}"

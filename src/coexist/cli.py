@@ -257,7 +257,8 @@ def _run_seeds(args: argparse.Namespace, progress: bool | None) -> int:
             else "misses " + ", ".join(k for k, ok in r["bars_met"].items() if not ok)
         )
         print(f"seed {r['seed']}: {' -> '.join(r['states'])}; {met}")
-    print(f"{'':32s} {'min':>9s} {'median':>9s} {'max':>9s}  seeds at the bar")
+    width = max(len(k) for k in SUMMARY_KEYS)
+    print(f"{'':{width}s} {'min':>9s} {'median':>9s} {'max':>9s}  seeds at the bar")
     for k in SUMMARY_KEYS:
         sp = summary["spread"][k]
         cells = " ".join(
@@ -268,7 +269,7 @@ def _run_seeds(args: argparse.Namespace, progress: bool | None) -> int:
             if "seeds_meeting_bar" in sp
             else ""
         )
-        print(f"{k:32s} {cells}{at}")
+        print(f"{k:{width}s} {cells}{at}")
     n = len(summary["runs"])
     print(
         f"{summary['seeds_meeting_every_bar']} of {n} seeds meet every bar; the same state "

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from coexist.control.contact_controller import ControlState
-from coexist.experiments.metrics import STATES, compute_metrics
+from coexist.experiments.metrics import STATES, compute_metrics, meets_bar
 
 
 def _log(states: list[tuple[float, ControlState]], task_error: np.ndarray, t: np.ndarray) -> dict:
@@ -96,6 +96,9 @@ def test_link_accuracy_over_the_candidate_links() -> None:
     assert m["localization.link_accuracy"] == pytest.approx(171 / 200)
     assert m["localization.link_accuracy_candidates"] == pytest.approx(171 / 180)
     assert m["localization.non_candidate_fraction"] == pytest.approx(0.1)
+    # the bar is the candidates' (the localisation issue's touches of links 3-7): 95 % here,
+    # 85.5 % over every tick
+    assert meets_bar(m, "localization.link_accuracy_candidates")
     m = compute_metrics(log, 1.0, [], [])  # unknown candidates
     assert m["localization.link_accuracy_candidates"] is None
     assert m["localization.non_candidate_fraction"] is None

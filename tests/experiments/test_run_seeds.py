@@ -34,14 +34,21 @@ def test_parse_seeds():
 def test_bars():
     good = {
         "localization.error_m_median": 0.01,
-        "localization.link_accuracy": 0.97,
+        "localization.link_accuracy_candidates": 0.97,
+        "localization.link_accuracy": 0.90,  # not a bar: it counts touches of links 1-2 too
         "force.rel_error_median": 0.08,
         "task.error_m_max_relax": 0.001,
         "detection.false_alarms": 0,
     }
     assert all(bars_met(good).values())
     # link accuracy is a lower bound, the others upper ones; at the bar meets it
-    assert not meets_bar({**good, "localization.link_accuracy": 0.94}, "localization.link_accuracy")
+    key = "localization.link_accuracy_candidates"
+    assert not meets_bar({**good, key: 0.94}, key)
+    assert meets_bar({**good, key: 0.95}, key)
+    # the link bar is over the links the localisation may report (the localisation issue's
+    # touches of links 3-7): no candidate links given, no figure, no pass
+    assert not meets_bar({**good, key: None}, key)
+    assert "localization.link_accuracy" not in BARS
     assert meets_bar({**good, "force.rel_error_median": 0.10}, "force.rel_error_median")
     assert not meets_bar({**good, "force.rel_error_median": 0.11}, "force.rel_error_median")
     # a missing, null or NaN figure does not meet its bar (a run without a relax has no

@@ -81,16 +81,20 @@ from coexist.control.contact_controller import ControlState
 STATES = list(ControlState)
 
 #: the bars of the paper's experiment (issue 6, from the observer, localisation and controller
-#: issues): upper bounds, except ``localization.link_accuracy``, a lower one
+#: issues): upper bounds, except the link accuracy, a lower one. The link accuracy's bar is the
+#: localisation issue's, for touches of the links the localisation may report (links 3-7 of
+#: the LWR4+): ``localization.link_accuracy_candidates``, which leaves out the ticks whose
+#: contact is mainly on a link the paper excludes (a box wedged on link 2 has no right answer
+#: there); ``localization.link_accuracy`` counts every tick and stays in ``metrics.json``
 BARS: dict[str, float] = {
     "localization.error_m_median": 0.02,
-    "localization.link_accuracy": 0.95,
+    "localization.link_accuracy_candidates": 0.95,
     "force.rel_error_median": 0.10,
     "task.error_m_max_relax": 0.005,
 }
 #: the bars of a run: :data:`BARS` and no false alarm (an upper bound of 0)
 RUN_BARS: dict[str, float] = {**BARS, "detection.false_alarms": 0}
-_LOWER_BOUNDS = frozenset({"localization.link_accuracy"})
+_LOWER_BOUNDS = frozenset({"localization.link_accuracy_candidates"})
 
 
 def meets_bar(metrics: dict[str, Any], key: str) -> bool:

@@ -76,6 +76,7 @@ def run(
 #: the metrics a multi-seed summary gives per seed and as min / median / max over the seeds
 SUMMARY_KEYS = (
     *RUN_BARS,
+    "localization.link_accuracy",
     "detection.missed",
     "force.residual_rel_error_median",
     "timing.realtime_factor",
