@@ -227,6 +227,7 @@ def cmd_run(args: argparse.Namespace) -> int:
             v = " ".join(f"{name}={x:.4g}" for name, x in v.items())
         print(f"{k:32s} {v:.4g}" if isinstance(v, float) else f"{k:32s} {v}")
     print("states: " + " -> ".join(f"{s['state']}@{s['t']:.2f}s" for s in metrics["states"]))
+    _print_touches(metrics.get("touches", []))
     print(f"wrote {args.out}/metrics.json, log.npz, fig5.png, snapshots.png")
     if "stopped_at_s" in metrics:
         print(
@@ -236,6 +237,34 @@ def cmd_run(args: argparse.Namespace) -> int:
         )
         return 130  # a shell's code for an interrupted command
     return 0
+
+
+def _print_touches(touches: list[dict]) -> None:
+    """One line per true contact event of a run (``metrics.json``'s ``touches``)."""
+    if not touches:
+        return
+
+    def pct(v: float | None) -> str:
+        return "  n/a" if v is None else f"{100 * v:5.1f}"
+
+    print(
+        "touches: t [s], main links (ticks), states, true force median [N], localisation "
+        "median [cm], link right [%], force error median [%] (eq. 5 / at the true contact / "
+        "the residual's)"
+    )
+    for e in touches:
+        links = ",".join(f"{k}:{v}" for k, v in e["links"].items()) or "-"
+        loc = e["localization.error_m_median"]
+        f = e["force_n_median"]
+        print(
+            f"  {e['t_start_s']:7.2f}-{e['t_end_s']:7.2f}  {links:28s} "
+            f"{'>'.join(e['states']):20s} {'  n/a' if f is None else f'{f:5.1f}'}  "
+            f"{'  n/a' if loc is None else f'{100 * loc:5.2f}'} "
+            f"{pct(e['localization.link_accuracy'])}  {pct(e['force.rel_error_median'])} "
+            f"({pct(e['force.rel_error_eq5_median'])} / "
+            f"{pct(e['force.rel_error_true_point_median'])} / "
+            f"{pct(e['force.residual_rel_error_median'])})" + ("" if e["detected"] else "  missed")
+        )
 
 
 def _run_seeds(args: argparse.Namespace, progress: bool | None) -> int:

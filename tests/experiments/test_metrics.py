@@ -102,3 +102,45 @@ def test_link_accuracy_over_the_candidate_links() -> None:
     m = compute_metrics(log, 1.0, [], [])  # unknown candidates
     assert m["localization.link_accuracy_candidates"] is None
     assert m["localization.non_candidate_fraction"] is None
+
+
+def test_touches_give_each_contact_event_its_own_figures() -> None:
+    t = np.arange(0.0, 6.0, 0.005)
+    n = t.size
+    I, R, A = ControlState.IDLE, ControlState.RELAX, ControlState.ABORT
+    log = _log([(0.0, I), (1.05, R), (2.0, I), (3.1, A), (5.0, I)], np.zeros(n), t)
+    first, second = (t >= 1.0) & (t < 2.0), (t >= 3.0) & (t < 4.0)
+    log["force_true"][first, 1] = 10.0
+    log["force_true"][second, 2] = 30.0
+    log["link_true"] = np.where(first, "link3", np.where(second, "link6", ""))
+    log["link_true"][np.flatnonzero(second)[:50]] = "link7"  # the second starts on link 7
+    # the first is detected with a point 1 cm off on the right link and 20 % force error; the
+    # second is never detected
+    log["detected"][first] = True
+    log["point_est"][first] = 0.0
+    log["point_error"][first] = 0.01
+    log["link_touched"][first] = True
+    log["force_est"][first, 1] = 8.0
+    log["force_est_eq5"] = log["force_est"].copy()
+    log["force_est_eq5"][first, 1] = 7.0
+    m = compute_metrics(log, 6.0, [], [])
+    first_t, second_t = m["touches"]
+    assert (first_t["t_start_s"], second_t["t_start_s"]) == (1.0, 3.0)
+    assert first_t["links"] == {"link3": 200}
+    assert second_t["links"] == {"link7": 50, "link6": 150}
+    assert first_t["states"] == ["idle", "relax"] and second_t["states"] == ["idle", "abort"]
+    assert first_t["detected"] and not second_t["detected"]
+    assert first_t["force_n_median"] == pytest.approx(10.0)
+    assert second_t["force_n_median"] == pytest.approx(30.0)
+    assert first_t["localization.error_m_median"] == pytest.approx(0.01)
+    assert first_t["localization.link_accuracy"] == 1.0
+    assert first_t["force.rel_error_median"] == pytest.approx(0.2)
+    assert first_t["force.rel_error_eq5_median"] == pytest.approx(0.3)
+    # no ticks to measure in the missed one; signals the log lacks: null
+    assert second_t["localization.error_m_median"] is None
+    assert second_t["force.rel_error_median"] is None
+    assert first_t["force.residual_rel_error_median"] is None  # no tau_ext_true in this log
+    assert first_t["force.rel_error_true_point_median"] is None  # force_true_point all NaN
+    # the run's figures are those of its one measured touch here
+    assert m["force.rel_error_median"] == pytest.approx(first_t["force.rel_error_median"])
+    assert m["detection.missed"] == 1

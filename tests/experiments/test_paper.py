@@ -126,6 +126,31 @@ def test_force_per_link(paper):
     assert m["force.rel_error_median"] < m["force.rel_error_eq5_median"] - 0.02
 
 
+def test_touches_follow_the_script(paper):
+    # metrics.json's touches, one per true contact event: the script's pushes in order, each on
+    # its link; measured (seed 0) link 3's light push 11.8 % (eq. 5 26.9 %, 26.3 % at the true
+    # contact: the force along the shoulder line, which no joint torque sees), link 6 4.9 %,
+    # link 3's strong push 23.9 %, the box on links 5-6 3.1 %, the wedged box 31.2 / 15.7 %
+    _, m, _ = paper
+    touches = m["touches"]
+    assert len(touches) == m["detection.true_events"]
+    assert sum(not e["detected"] for e in touches) == m["detection.missed"]
+
+    def main_link(e):
+        return max(e["links"], key=e["links"].get)
+
+    long = [e for e in touches if e["t_end_s"] - e["t_start_s"] > 1.0]  # not the grazes
+    assert [main_link(e) for e in long][:4] == ["link3", "link6", "link3", "link5"], long
+    assert main_link(long[-1]) == "link3" and long[-1]["t_start_s"] > 70.0
+    assert "relax" in long[0]["states"] and "abort" not in long[0]["states"]
+    assert all("abort" in e["states"] for e in long[1:4])
+    # the box on links 5-6 (full-rank J_c) against link 3's light push: what eq. 5 cannot see
+    # on link 3 is most of that touch's error
+    box, light = long[3], long[0]
+    assert box["force.rel_error_median"] < 0.1 < light["force.rel_error_eq5_median"]
+    assert light["force.rel_error_true_point_median"] > 2 * light["force.residual_rel_error_median"]
+
+
 def test_the_command_does_not_chatter(paper):
     # periods in which a joint's command reverses by over 0.5 rad/s each way: seed 0 0 (seeds
     # 1-4: 20, 21, 16, 5, isolated ones in the wedge's abort: as the contact fades to 1-2 N the

@@ -47,6 +47,16 @@ Keys (stable; units in the names):
   contact's main link), ``{link: median}``: the run's median mixes its contacts by their
   number of ticks, and the links differ (on the LWR4+'s link 3 eq. 5 cannot see the force
   along the line through the shoulder).
+- ``touches``: one entry per true contact event (as ``detection.missed`` counts them), in time
+  order, saying where a run's figures come from (a run's median mixes its touches by their
+  number of ticks): ``t_start_s``, ``t_end_s``; ``links`` (``{link: ticks}`` of the true
+  contact's main link over its ticks in contact); ``states`` (the controller states during
+  it); ``detected``; ``force_n_median`` (the true force over its ticks in contact [N]); and over
+  the event's ticks, selected as above,
+  ``localization.error_m_median``, ``localization.link_accuracy``,
+  ``force.rel_error_median``, ``force.rel_error_eq5_median``,
+  ``force.rel_error_true_point_median`` and ``force.residual_rel_error_median`` (null where the
+  event has no such tick, or the log lacks the signal).
 - ``control.chatter_ticks``: control periods in which some joint's command reverses: its
   changes into and out of the period have opposite signs and both exceed
   :data:`CHATTER_RAD_S` (a 100 rad/s^2 swing each way at 200 Hz); 0 when the contact loop is
@@ -229,6 +239,7 @@ def compute_metrics(
         n_tau = np.linalg.norm(log["tau_ext_true"][fsel], axis=1)
         res_err = list(d_tau)
         res_rel = list(d_tau[n_tau > 0] / n_tau[n_tau > 0])
+    touches = _touches(log, true_events, sel, fsel, f_true, contact_threshold_n)
     by_link: dict[str, float] = {}
     if "link_true" in log:
         links = np.asarray(log["link_true"])[fsel]
@@ -282,6 +293,7 @@ def compute_metrics(
         ),
         "force.samples": int(fsel.sum()),
         "force.rel_error_median_by_link": by_link,
+        "touches": touches,
         "control.chatter_ticks": chatter_ticks(log["dq_cmd"]) if "dq_cmd" in log else None,
         "task.error_m_max_idle": mx(te[idle]),
         "task.error_m_max_relax": mx(te[relax]),
@@ -293,3 +305,73 @@ def compute_metrics(
         "timing.wall_s": wall_s,
         "duration_s": duration,
     }
+
+
+def _touches(
+    log: dict[str, np.ndarray],
+    events: list[tuple[float, float]],
+    sel: np.ndarray,
+    fsel: np.ndarray,
+    f_true: np.ndarray,
+    contact_threshold_n: float,
+) -> list[dict[str, Any]]:
+    """The ``touches`` of :func:`compute_metrics`: per true contact event, its figures over its
+    own ticks (``sel``: the localisation's ticks, ``fsel``: the force's, (T,) bool each;
+    ``f_true`` (T,) the true force [N], in contact over ``contact_threshold_n`` [N])."""
+    t = log["t"]
+    n = len(t)
+    f_err = np.linalg.norm(log["force_est"] - log["force_true"], axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rel: dict[str, np.ndarray | None] = {"force.rel_error_median": f_err / f_true}
+        rel["force.rel_error_eq5_median"] = (
+            np.linalg.norm(log["force_est_eq5"] - log["force_true"], axis=1) / f_true
+            if "force_est_eq5" in log
+            else None
+        )
+        rel["force.rel_error_true_point_median"] = (
+            np.linalg.norm(log["force_true_point"] - log["force_true"], axis=1) / f_true
+            if "force_true_point" in log
+            else None
+        )
+        rel["force.residual_rel_error_median"] = (
+            np.linalg.norm(log["r_force"] - log["tau_ext_true"], axis=1)
+            / np.linalg.norm(log["tau_ext_true"], axis=1)
+            if "tau_ext_true" in log
+            else None
+        )
+    links = np.asarray(log["link_true"]).astype(str) if "link_true" in log else np.full(n, "")
+    det = log["detected"].astype(bool)
+    ok = log["link_touched"].astype(bool)
+
+    def median_over(x: np.ndarray | None, mask: np.ndarray) -> float | None:
+        if x is None:
+            return None
+        v = x[mask]
+        v = v[np.isfinite(v)]
+        return float(np.median(v)) if v.size else None
+
+    out = []
+    for a, b in events:
+        # an event ends at its first tick out of contact (or at the log's last)
+        m = (t >= a) & ((t < b) | (b >= t[-1]))
+        on = m & (f_true > contact_threshold_n)
+        names, counts = np.unique(links[on], return_counts=True)
+        states: list[str] = []
+        for k in np.flatnonzero(m):
+            name = STATES[int(log["state"][k])].value
+            if not states or states[-1] != name:
+                states.append(name)
+        entry: dict[str, Any] = {
+            "t_start_s": round(float(a), 3),
+            "t_end_s": round(float(b), 3),
+            "links": {str(k): int(c) for k, c in zip(names, counts, strict=True) if k},
+            "states": states,
+            "detected": bool(np.any(det[m])),
+            "force_n_median": median_over(f_true, on),
+            "localization.error_m_median": median_over(log["point_error"], m & sel),
+            "localization.link_accuracy": (float(ok[m & sel].mean()) if np.any(m & sel) else None),
+        }
+        for key, x in rel.items():
+            entry[key] = median_over(x, m & fsel)
+        out.append(entry)
+    return out
