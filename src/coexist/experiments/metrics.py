@@ -209,8 +209,11 @@ def compute_metrics(
     depth_err = log["point_error_depth"][sel]
     depth_ok = log["link_touched_depth"][sel].astype(bool)
     fsel = det & has_point & (f_true > 2.0)
+    # per tick (T,): each force error relative to the truth (NaN where it has no meaning); the
+    # run's figures take the force ticks, the touches' their own share of them
+    rel = _relative_errors(log, f_true)
     ferr = np.linalg.norm(log["force_est"][fsel] - log["force_true"][fsel], axis=1)
-    frel = ferr / f_true[fsel]
+    frel = rel["force.rel_error_median"][fsel]
     obs_rel = []
     for k in np.flatnonzero(fsel):
         B = log["force_obs_basis"][k]  # (3, 3), columns beyond the rank are zero
@@ -220,26 +223,23 @@ def compute_metrics(
         if n > 1.0:  # the estimate's observable part against the truth's
             Fe = B @ (B.T @ log["force_est"][k])
             obs_rel.append(float(np.linalg.norm(Fe - Fo)) / n)
-    eq5_rel: list[float] = []
-    if "force_est_eq5" in log:  # logs from before the force prior lack it
-        e5 = np.linalg.norm(log["force_est_eq5"][fsel] - log["force_true"][fsel], axis=1)
-        eq5_rel = list(e5 / f_true[fsel])
+    eq5 = rel["force.rel_error_eq5_median"]  # None: logs from before the force prior
+    eq5_rel = [] if eq5 is None else list(eq5[fsel])
     true_point_rel: list[float] = []
     full_rank_rel: list[float] = []
     has_true_point = "force_true_point" in log  # logs from before it was recorded lack it
     if has_true_point:
-        tp = log["force_true_point"][fsel]
-        e_tp = np.linalg.norm(tp - log["force_true"][fsel], axis=1) / f_true[fsel]
+        e_tp = rel["force.rel_error_true_point_median"][fsel]
         true_point_rel = list(e_tp[np.isfinite(e_tp)])
         full_rank_rel = list(frel[log["force_true_rank"][fsel] == 3])
     res_err: list[float] = []
     res_rel: list[float] = []
     if "tau_ext_true" in log:  # logs from before it was recorded lack it
         d_tau = np.linalg.norm(log["r_force"][fsel] - log["tau_ext_true"][fsel], axis=1)
-        n_tau = np.linalg.norm(log["tau_ext_true"][fsel], axis=1)
         res_err = list(d_tau)
-        res_rel = list(d_tau[n_tau > 0] / n_tau[n_tau > 0])
-    touches = _touches(log, true_events, sel, fsel, f_true, contact_threshold_n)
+        e_res = rel["force.residual_rel_error_median"][fsel]
+        res_rel = list(e_res[np.isfinite(e_res)])
+    touches = _touches(log, true_events, sel, fsel, f_true, contact_threshold_n, rel)
     by_link: dict[str, float] = {}
     if "link_true" in log:
         links = np.asarray(log["link_true"])[fsel]
@@ -307,6 +307,33 @@ def compute_metrics(
     }
 
 
+def _relative_errors(log: dict[str, np.ndarray], f_true: np.ndarray) -> dict[str, Any]:
+    """Per tick (T,), each force error of ``metrics.json`` relative to the truth, keyed by its
+    metric: the estimate's, eq. 5's and eq. 5's at the true contact against ``f_true`` (T,)
+    [N], the residual's against ``tau_ext_true``; NaN where the truth is 0 or the signal NaN,
+    None for a signal the log lacks."""
+    F = log["force_true"]
+    with np.errstate(divide="ignore", invalid="ignore"):
+
+        def against_force(key: str) -> np.ndarray | None:
+            if key not in log:
+                return None
+            e = np.linalg.norm(log[key] - F, axis=1) / f_true
+            return np.where(f_true > 0, e, np.nan)
+
+        residual = None
+        if "tau_ext_true" in log:
+            n_tau = np.linalg.norm(log["tau_ext_true"], axis=1)
+            d_tau = np.linalg.norm(log["r_force"] - log["tau_ext_true"], axis=1)
+            residual = np.where(n_tau > 0, d_tau / n_tau, np.nan)
+        return {
+            "force.rel_error_median": against_force("force_est"),
+            "force.rel_error_eq5_median": against_force("force_est_eq5"),
+            "force.rel_error_true_point_median": against_force("force_true_point"),
+            "force.residual_rel_error_median": residual,
+        }
+
+
 def _touches(
     log: dict[str, np.ndarray],
     events: list[tuple[float, float]],
@@ -314,32 +341,14 @@ def _touches(
     fsel: np.ndarray,
     f_true: np.ndarray,
     contact_threshold_n: float,
+    rel: dict[str, np.ndarray | None],
 ) -> list[dict[str, Any]]:
     """The ``touches`` of :func:`compute_metrics`: per true contact event, its figures over its
     own ticks (``sel``: the localisation's ticks, ``fsel``: the force's, (T,) bool each;
-    ``f_true`` (T,) the true force [N], in contact over ``contact_threshold_n`` [N])."""
+    ``f_true`` (T,) the true force [N], in contact over ``contact_threshold_n`` [N]; ``rel``:
+    :func:`_relative_errors`)."""
     t = log["t"]
-    n = len(t)
-    f_err = np.linalg.norm(log["force_est"] - log["force_true"], axis=1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rel: dict[str, np.ndarray | None] = {"force.rel_error_median": f_err / f_true}
-        rel["force.rel_error_eq5_median"] = (
-            np.linalg.norm(log["force_est_eq5"] - log["force_true"], axis=1) / f_true
-            if "force_est_eq5" in log
-            else None
-        )
-        rel["force.rel_error_true_point_median"] = (
-            np.linalg.norm(log["force_true_point"] - log["force_true"], axis=1) / f_true
-            if "force_true_point" in log
-            else None
-        )
-        rel["force.residual_rel_error_median"] = (
-            np.linalg.norm(log["r_force"] - log["tau_ext_true"], axis=1)
-            / np.linalg.norm(log["tau_ext_true"], axis=1)
-            if "tau_ext_true" in log
-            else None
-        )
-    links = np.asarray(log["link_true"]).astype(str) if "link_true" in log else np.full(n, "")
+    links = np.asarray(log["link_true"]).astype(str) if "link_true" in log else np.full(len(t), "")
     det = log["detected"].astype(bool)
     ok = log["link_touched"].astype(bool)
 
@@ -356,16 +365,11 @@ def _touches(
         m = (t >= a) & ((t < b) | (b >= t[-1]))
         on = m & (f_true > contact_threshold_n)
         names, counts = np.unique(links[on], return_counts=True)
-        states: list[str] = []
-        for k in np.flatnonzero(m):
-            name = STATES[int(log["state"][k])].value
-            if not states or states[-1] != name:
-                states.append(name)
         entry: dict[str, Any] = {
             "t_start_s": round(float(a), 3),
             "t_end_s": round(float(b), 3),
             "links": {str(k): int(c) for k, c in zip(names, counts, strict=True) if k},
-            "states": states,
+            "states": [c["state"] for c in state_changes(t[m], log["state"][m])],
             "detected": bool(np.any(det[m])),
             "force_n_median": median_over(f_true, on),
             "localization.error_m_median": median_over(log["point_error"], m & sel),
