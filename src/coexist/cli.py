@@ -244,8 +244,8 @@ def _print_touches(touches: list[dict]) -> None:
     if not touches:
         return
 
-    def pct(v: float | None) -> str:
-        return "  n/a" if v is None else f"{100 * v:5.1f}"
+    def num(v: float | None, scale: float, spec: str) -> str:
+        return "  n/a" if v is None else format(scale * v, spec)
 
     print(
         "touches: t [s], main links (ticks), states, true force median [N], localisation "
@@ -254,16 +254,21 @@ def _print_touches(touches: list[dict]) -> None:
     )
     for e in touches:
         links = ",".join(f"{k}:{v}" for k, v in e["links"].items()) or "-"
-        loc = e["localization.error_m_median"]
-        f = e["force_n_median"]
+        pct = [
+            num(e[k], 100, "5.1f")
+            for k in (
+                "localization.link_accuracy",
+                "force.rel_error_median",
+                "force.rel_error_eq5_median",
+                "force.rel_error_true_point_median",
+                "force.residual_rel_error_median",
+            )
+        ]
         print(
             f"  {e['t_start_s']:7.2f}-{e['t_end_s']:7.2f}  {links:28s} "
-            f"{'>'.join(e['states']):20s} {'  n/a' if f is None else f'{f:5.1f}'}  "
-            f"{'  n/a' if loc is None else f'{100 * loc:5.2f}'} "
-            f"{pct(e['localization.link_accuracy'])}  {pct(e['force.rel_error_median'])} "
-            f"({pct(e['force.rel_error_eq5_median'])} / "
-            f"{pct(e['force.rel_error_true_point_median'])} / "
-            f"{pct(e['force.residual_rel_error_median'])})" + ("" if e["detected"] else "  missed")
+            f"{'>'.join(e['states']):20s} {num(e['force_n_median'], 1, '5.1f')}  "
+            f"{num(e['localization.error_m_median'], 100, '5.2f')} {pct[0]}  {pct[1]} "
+            f"({pct[2]} / {pct[3]} / {pct[4]})" + ("" if e["detected"] else "  missed")
         )
 
 

@@ -125,3 +125,16 @@ def test_cli_runs_the_seeds_and_prints_the_spread(tmp_path, capsys):
     # no touch in half a second: no localisation figures, so no bar of theirs is met
     assert summary["seeds_meeting_every_bar"] == 0
     assert summary["spread"]["localization.error_m_median"]["min"] is None
+
+
+def test_cli_run_prints_a_line_per_touch(tmp_path, capsys):
+    # the first 4 s of paper: the light push on link 3 begins at 2.6 s
+    assert main(["run", "paper", "--out", str(tmp_path), "--duration", "4"]) == 0
+    text = capsys.readouterr().out
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["touches"], m["states"]
+    first = m["touches"][0]
+    assert "link3" in first["links"]
+    line = next(x for x in text.splitlines() if x.startswith(f"  {first['t_start_s']:7.2f}-"))
+    assert "link3:" in line and "relax" in line and "missed" not in line
+    assert f"{100 * first['force.rel_error_median']:5.1f}" in line
