@@ -249,14 +249,15 @@ def _print_touches(touches: list[dict]) -> None:
 
     print(
         "touches: t [s], main links (ticks), states, true force median [N], localisation "
-        "median [cm], link right [%], force error median [%] (eq. 5 / at the true contact / "
-        "the residual's)"
+        "median [cm], camera saw it [%], link right [%], force error median [%] (eq. 5 / at "
+        "the true contact / the residual's)"
     )
     for e in touches:
         links = ",".join(f"{k}:{v}" for k, v in e["links"].items()) or "-"
         pct = [
             num(e[k], 100, "5.1f")
             for k in (
+                "localization.camera_fraction",
                 "localization.link_accuracy",
                 "force.rel_error_median",
                 "force.rel_error_eq5_median",
@@ -267,8 +268,8 @@ def _print_touches(touches: list[dict]) -> None:
         print(
             f"  {e['t_start_s']:7.2f}-{e['t_end_s']:7.2f}  {links:28s} "
             f"{'>'.join(e['states']):20s} {num(e['force_n_median'], 1, '5.1f')}  "
-            f"{num(e['localization.error_m_median'], 100, '5.2f')} {pct[0]}  {pct[1]} "
-            f"({pct[2]} / {pct[3]} / {pct[4]})" + ("" if e["detected"] else "  missed")
+            f"{num(e['localization.error_m_median'], 100, '5.2f')} {pct[0]} {pct[1]}  "
+            f"{pct[2]} ({pct[3]} / {pct[4]} / {pct[5]})" + ("" if e["detected"] else "  missed")
         )
 
 

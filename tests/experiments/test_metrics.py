@@ -123,6 +123,9 @@ def test_touches_give_each_contact_event_its_own_figures() -> None:
     log["force_est"][first, 1] = 8.0
     log["force_est_eq5"] = log["force_est"].copy()
     log["force_est_eq5"][first, 1] = 7.0
+    # the camera sees the first touch in its first 150 ticks of 200, then loses it
+    log["loc_status"] = np.where(first, "no obstacle near the candidate links", "")
+    log["loc_status"][np.flatnonzero(first)[:150]] = "ok"
     m = compute_metrics(log, 6.0, [], [])
     first_t, second_t = m["touches"]
     assert (first_t["t_start_s"], second_t["t_start_s"]) == (1.0, 3.0)
@@ -134,6 +137,8 @@ def test_touches_give_each_contact_event_its_own_figures() -> None:
     assert second_t["force_n_median"] == pytest.approx(30.0)
     assert first_t["localization.error_m_median"] == pytest.approx(0.01)
     assert first_t["localization.link_accuracy"] == 1.0
+    assert first_t["localization.camera_fraction"] == pytest.approx(0.75)
+    assert second_t["localization.camera_fraction"] is None  # never detected
     assert first_t["force.rel_error_median"] == pytest.approx(0.2)
     assert first_t["force.rel_error_eq5_median"] == pytest.approx(0.3)
     # no ticks to measure in the missed one; signals the log lacks: null

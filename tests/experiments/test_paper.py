@@ -142,6 +142,10 @@ def test_touches_follow_the_script(paper):
     long = [e for e in touches if e["t_end_s"] - e["t_start_s"] > 1.0]  # not the grazes
     assert [main_link(e) for e in long][:4] == ["link3", "link6", "link3", "link5"], long
     assert main_link(long[-1]) == "link3" and long[-1]["t_start_s"] > 70.0
+    # the camera sees each scripted push from the camera's side of the arm (measured 89.8-99.9 %
+    # of the detected ticks; seed 5's box at rest behind link 3 at the wedge's end is a touch
+    # the camera does not see, and the controller stops there)
+    assert all(e["localization.camera_fraction"] >= 0.85 for e in long), long
     assert "relax" in long[0]["states"] and "abort" not in long[0]["states"]
     assert all("abort" in e["states"] for e in long[1:4])
     # the box on links 5-6 (full-rank J_c) against link 3's light push: what eq. 5 cannot see

@@ -138,3 +138,6 @@ def test_cli_run_prints_a_line_per_touch(tmp_path, capsys):
     line = next(x for x in text.splitlines() if x.startswith(f"  {first['t_start_s']:7.2f}-"))
     assert "link3:" in line and "relax" in line and "missed" not in line
     assert f"{100 * first['force.rel_error_median']:5.1f}" in line
+    # the camera sees this push (it is on the camera's side of the arm)
+    assert first["localization.camera_fraction"] > 0.9
+    assert f"{100 * first['localization.camera_fraction']:5.1f}" in line

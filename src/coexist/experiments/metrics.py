@@ -351,6 +351,8 @@ def _touches(
     links = np.asarray(log["link_true"]).astype(str) if "link_true" in log else np.full(len(t), "")
     det = log["detected"].astype(bool)
     ok = log["link_touched"].astype(bool)
+    # logs from before the localisation's status was recorded lack it
+    seen = np.asarray(log["loc_status"]).astype(str) == "ok" if "loc_status" in log else None
 
     def median_over(x: np.ndarray | None, mask: np.ndarray) -> float | None:
         if x is None:
@@ -374,6 +376,14 @@ def _touches(
             "force_n_median": median_over(f_true, on),
             "localization.error_m_median": median_over(log["point_error"], m & sel),
             "localization.link_accuracy": (float(ok[m & sel].mean()) if np.any(m & sel) else None),
+            # of its detected ticks in contact, the share whose localisation had a camera point
+            # (a touch hidden from every camera: 0; the controller stops once its last point is
+            # older than point_timeout)
+            "localization.camera_fraction": (
+                float(np.mean(seen[m & on & det]))
+                if seen is not None and np.any(m & on & det)
+                else None
+            ),
         }
         for key, x in rel.items():
             entry[key] = median_over(x, m & fsel)
