@@ -26,6 +26,7 @@ import json
 import os
 import platform
 import sys
+import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -188,8 +189,6 @@ def replay(
 ) -> list[ReplayedCall]:
     """Run each call on ``backend`` ``repeat`` times (after one untimed run, which compiles),
     checking the first result against the reference."""
-    import time
-
     be = get_backend(backend)
     out = []
     for c in calls:
