@@ -7,6 +7,7 @@ the same run, and the report prints the ratio. Stages register their benchmarks 
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import platform
@@ -89,19 +90,21 @@ def machine_info() -> dict[str, object]:
                 break
     except OSError:
         pass
-    import mujoco
-    import pinocchio
-
-    return {
+    info: dict[str, object] = {
         "cpu": cpu,
         "cores": os.cpu_count(),
         "machine": platform.machine(),
         "system": platform.platform(),
         "python": platform.python_version(),
         "numpy": np.__version__,
-        "pinocchio": pinocchio.__version__,
-        "mujoco": mujoco.__version__,
     }
+    # a GPU machine replaying kernels (coexist.depth.kernel_replay) has neither
+    for name in ("pinocchio", "mujoco"):
+        try:
+            info[name] = importlib.import_module(name).__version__
+        except ImportError:
+            info[name] = None
+    return info
 
 
 def _load_all() -> None:

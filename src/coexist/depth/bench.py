@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 
 from coexist.bench import Figure, register, time_call
+from coexist.depth.backends import Backend
 
 _Q = np.array([0.3, 0.6, 0.0, -1.0, 0.2, 0.5, 0.0])
+_Q_NOW = _Q + 0.002  # the robot moved a little since the frame
 
 
 def _scene(width: int, height: int, cameras: int = 1):  # type: ignore[no-untyped-def]
@@ -56,7 +58,7 @@ def _scene(width: int, height: int, cameras: int = 1):  # type: ignore[no-untype
     return world, frames, backgrounds
 
 
-def _localizer(world, backgrounds, backend: str):  # type: ignore[no-untyped-def]
+def _localizer(world, backgrounds, backend: str | Backend):  # type: ignore[no-untyped-def]
     from coexist.depth.filter import RobotFilter
     from coexist.depth.localizer import ContactLocalizer
 
@@ -73,7 +75,7 @@ def bench_contact() -> list[Figure]:
     figures: list[Figure] = []
     world, frames, bgs = _scene(512, 424)
     loc = _localizer(world, bgs, fast)
-    q_now = _Q + 0.002  # the robot moved a little since the frame
+    q_now = _Q_NOW
     res = loc.localize(q_now, frames[0], q_frames=_Q)
     note = (
         f"{fast}: render at frame q + filter + render at current q + distances + contact "

@@ -22,17 +22,16 @@ by ``coexist bench contact`` (``benchmarks/README.md``).
 from __future__ import annotations
 
 import argparse
+import functools
 import json
-import os
-import platform
 import sys
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
+from coexist.bench import machine_info, time_call
 from coexist.depth.backends import Backend, get_backend
 from coexist.errors import InputError
 
@@ -103,14 +102,11 @@ def record_localization(width: int, height: int, require_contact: bool = True) -
             200 x 170 px the hand is too few pixels to survive the filter's opening).
     """
     from coexist.depth import bench
-    from coexist.depth.filter import RobotFilter
-    from coexist.depth.localizer import ContactLocalizer
 
     world, frames, bgs = bench._scene(width, height)
     calls: list[KernelCall] = []
-    rec = recording_backend(get_backend("numpy"), calls)
-    loc = ContactLocalizer(world.robot, backend=rec, robot_filter=RobotFilter(rec, backgrounds=bgs))
-    res = loc.localize(bench._Q + 0.002, frames[0], q_frames=bench._Q)
+    loc = bench._localizer(world, bgs, recording_backend(get_backend("numpy"), calls))
+    res = loc.localize(bench._Q_NOW, frames[0], q_frames=bench._Q)
     if require_contact and res.contact is None:  # a touch: without one, no benchmark
         raise InputError(f"the bench scene at {width}x{height} gave no contact: {res.status}")
     return calls
@@ -187,30 +183,21 @@ def compare(
 def replay(
     calls: Sequence[KernelCall], backend: str | Backend, repeat: int = 20
 ) -> list[ReplayedCall]:
-    """Run each call on ``backend`` ``repeat`` times (after one untimed run, which compiles),
-    checking the first result against the reference."""
+    """Run each call on ``backend``: its first result checked against the reference, then
+    ``repeat`` timed runs after an untimed one (:func:`coexist.bench.time_call`)."""
     be = get_backend(backend)
     out = []
     for c in calls:
         fn = getattr(be, c.kernel)
         ok, err = compare(c.kernel, c.result, fn(*c.args))
-        ms = np.empty(max(int(repeat), 1))
-        for k in range(ms.size):
-            t0 = time.perf_counter()
-            fn(*c.args)
-            ms[k] = (time.perf_counter() - t0) * 1e3
+        ms = time_call(functools.partial(fn, *c.args), "ms", max(int(repeat), 1), 1)
         out.append(ReplayedCall(c.kernel, ok, err, ms))
     return out
 
 
 def _machine() -> dict[str, Any]:
-    info: dict[str, Any] = {
-        "machine": platform.machine(),
-        "system": platform.platform(),
-        "cores": os.cpu_count(),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-    }
+    """:func:`coexist.bench.machine_info` and the GPU numba's CUDA target sees."""
+    info: dict[str, Any] = dict(machine_info())
     try:
         from numba import cuda
 

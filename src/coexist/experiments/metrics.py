@@ -361,6 +361,10 @@ def _touches(
         v = v[np.isfinite(v)]
         return float(np.median(v)) if v.size else None
 
+    def share_over(x: np.ndarray | None, mask: np.ndarray) -> float | None:
+        """The share of ``mask``'s ticks where ``x`` (bool) holds; None: no tick, or no ``x``."""
+        return float(x[mask].mean()) if x is not None and np.any(mask) else None
+
     out = []
     for a, b in events:
         # an event ends at its first tick out of contact (or at the log's last)
@@ -375,15 +379,11 @@ def _touches(
             "detected": bool(np.any(det[m])),
             "force_n_median": median_over(f_true, on),
             "localization.error_m_median": median_over(log["point_error"], m & sel),
-            "localization.link_accuracy": (float(ok[m & sel].mean()) if np.any(m & sel) else None),
+            "localization.link_accuracy": share_over(ok, m & sel),
             # of its detected ticks in contact, the share whose localisation had a camera point
             # (a touch hidden from every camera: 0; the controller stops once its last point is
             # older than point_timeout)
-            "localization.camera_fraction": (
-                float(np.mean(seen[m & on & det]))
-                if seen is not None and np.any(m & on & det)
-                else None
-            ),
+            "localization.camera_fraction": share_over(seen, m & on & det),
         }
         for key, x in rel.items():
             entry[key] = median_over(x, m & fsel)
